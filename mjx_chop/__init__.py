@@ -1,0 +1,50 @@
+"""mjx_chop: learning to use chopsticks in diverse gripping styles, on MuJoCo MJX.
+
+Importing the package sets the XLA CPU flags that MJX needs on CPU (SPEC §8) unless the user
+already chose them: without ``--xla_cpu_use_fusion_emitters=false`` one jitted kinematics call
+on the hand took about a minute to compile; without
+``--xla_cpu_enable_concurrency_optimized_scheduler=false`` a vmapped ``mjx.step`` deadlocked.
+The flags must be in the environment before jax initialises its backend, so import
+``mjx_chop`` before creating any jax array.
+"""
+from __future__ import annotations
+
+import os
+
+_CPU_FLAGS = (
+    "--xla_cpu_use_fusion_emitters=false",
+    "--xla_cpu_enable_concurrency_optimized_scheduler=false",
+)
+
+
+def _set_xla_flags() -> None:
+    flags = os.environ.get("XLA_FLAGS", "")
+    for flag in _CPU_FLAGS:
+        name = flag.split("=")[0]
+        if name not in flags:
+            flags = f"{flags} {flag}".strip()
+    os.environ["XLA_FLAGS"] = flags
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+_set_xla_flags()
+
+
+def enable_compilation_cache(path: str | None = None) -> str:
+    """Turn on JAX's persistent compilation cache (default ``~/.cache/mjx_chop/jax``).
+
+    Returns the cache directory. Every compile that takes over 0.5 s is stored, so a second
+    process (a re-run of the tests, the CLI) loads the XLA executable instead of compiling.
+    """
+    import jax
+
+    path = path or os.environ.get("MJX_CHOP_JAX_CACHE") or os.path.expanduser("~/.cache/mjx_chop/jax")
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
+__version__ = "0.1.0"

@@ -1,0 +1,198 @@
+"""The default grip keyframe: the T-pose arm with the sticks held in the standard style.
+
+The sticks get a designed pose relative to the palm (``stick_poses_in_palm``). The finger
+joints are then found by a small host-side least-squares fit (scipy on ``mj_kinematics``): each
+assigned capsule touches its stick, every other hand capsule keeps clear of both sticks, joints
+stay in range. PD targets close the touching fingers a little further (``squeeze``) so that the
+grip presses, and a short native-MuJoCo settle lets the contacts find equilibrium; the settled
+state is the keyframe ``grip``. This is build-time only; the jittable grip IK is grip/ (issue 3).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from mjx_chop.scene.builder import STICK_NAMES, SceneInfo, quat_from_x_axis
+
+# Keyframe arm angles (rad), in ARM_JOINTS order: hand in front of the body, thumb up,
+# sticks pointing forward and down towards the table.
+ARM_KEYFRAME = (0.25, 0.55, 0.0, -0.95, 1.35, 0.25, 0.0)
+
+# Which hand capsule touches which stick in the default (standard, 1,1,1,2,0) grip.
+STANDARD_CONTACTS = (
+    ("thumb_distal_capsule", 0),
+    ("thumb_proximal_capsule", 1),
+    ("index_distal_capsule", 0),
+    ("middle_distal_capsule", 0),
+    ("ring_distal_capsule", 1),
+)
+TRIFINGER_CONTACTS = (
+    ("thumb_distal_capsule", 0),
+    ("index_distal_capsule", 0),
+    ("middle_distal_capsule", 1),
+)
+
+
+
+
+@dataclasses.dataclass(frozen=True)
+class StickPose:
+    """A stick's centre position (m) and orientation quaternion (w, x, y, z) in the palm frame."""
+
+    pos: np.ndarray
+    quat: np.ndarray
+    axis: np.ndarray  # unit vector rear → tip
+
+
+# Pre-grip flexion, as a fraction of each flexion joint's range: thumb and index tips about
+# 1.5 cm apart, ring curled under the palm. The sticks are placed into this open hand.
+PREGRIP = {"thumb": 0.3, "index": 0.28, "middle": 0.28, "ring": 0.5, "little": 0.4}
+PREGRIP_TRIFINGER = {"thumb": 0.3, "index": 0.3, "middle": 0.3}
+CLOSE_DELTA = 0.25  # fraction of range the touching fingers are driven past the pre-grip
+SQUEEZE = 0.1  # rad past the reached angle, held as the PD target: the grip's press
+# Rear support points (palm frame, standard hand, m): stick 1 over the index knuckle,
+# stick 2 under the thumb–index web.
+REAR_POINTS = ((0.06, 0.045, -0.004), (0.046, 0.03, -0.022))
+REAR_POINTS_TRIFINGER = ((0.03, 0.01, -0.03), (0.03, -0.012, -0.035))
+FRONT1_OFFSET = (0.0, -0.006, 0.0)  # m, palm frame, added to the thumb–index midpoint
+FRONT2_OFFSET = (0.0, 0.0, 0.0)  # m, palm frame, added to the point ahead of the ring tip
+REAR_OVERHANG = 0.07  # m the rear end sticks out behind the rear point (standard hand)
+
+
+def _is_flexion(jname: str) -> bool:
+    return "palm" not in jname and any(k in jname for k in ("flex", "pip", "dip", "_ip"))
+
+
+def _closest_points(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of segments [a0, a1] and [b0, b1] (dense sampling; build-time helper)."""
+    s = np.linspace(0.0, 1.0, 41)[:, None]
+    pa, pb = a0 + s * (a1 - a0), b0 + s * (b1 - b0)
+    dist = np.linalg.norm(pa[:, None] - pb[None], axis=2)
+    i, j = np.unravel_index(np.argmin(dist), dist.shape)
+    return pa[i], pb[j]
+
+
+def _capsule(m: mujoco.MjModel, d: mujoco.MjData, name: str) -> tuple[np.ndarray, np.ndarray, float]:
+    gid = m.geom(name).id
+    half = m.geom_size[gid, 1]
+    axis = d.geom_xmat[gid].reshape(3, 3)[:, 2]
+    return d.geom_xpos[gid] - half * axis, d.geom_xpos[gid] + half * axis, float(m.geom_size[gid, 0])
+
+
+class _Hand:
+    """Host-side helper that poses the fingers by flexion fraction (build time only)."""
+
+    def __init__(self, m: mujoco.MjModel, info: SceneInfo):
+        self.m, self.info = m, info
+        self.joint_of = [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)]
+        self.qadr = np.array([m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in range(m.nu)])
+        self.lo, self.hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+        self.flex = np.array([_is_flexion(j) for j in self.joint_of])
+        self.finger = [j.split("_")[0] for j in self.joint_of]
+
+    def targets(self, base: np.ndarray, fractions: dict[str, float]) -> np.ndarray:
+        out = base.copy()
+        for i, f in enumerate(self.finger):
+            if self.flex[i] and f in fractions:
+                out[i] = self.lo[i] + fractions[f] * (self.hi[i] - self.lo[i])
+        return out
+
+
+def stick_poses_in_palm(m: mujoco.MjModel, info: SceneInfo) -> tuple[StickPose, StickPose]:
+    """Default poses of stick 1 (upper) and stick 2 (lower) relative to the palm (the T-pose grip).
+
+    The hand is put in its pre-grip pose. Stick 1 runs from over the index knuckle to the
+    midpoint between the thumb and index fingertips; stick 2 from under the web to just ahead of
+    the ring fingertip along its closing direction (middle fingertip on the tri-finger hand).
+    """
+    d = mujoco.MjData(m)
+    hand = _Hand(m, info)
+    tri = info.hand.name == "trifinger"
+    size = info.hand.palm_radius / 0.012 if not tri else 1.0
+    pre = PREGRIP_TRIFINGER if tri else PREGRIP
+    d.qpos[hand.qadr] = hand.targets(d.qpos[hand.qadr], pre)
+    mujoco.mj_kinematics(m, d)
+    palm_pos, palm_mat = d.body("palm").xpos.copy(), d.body("palm").xmat.reshape(3, 3).copy()
+
+    def to_palm(p: np.ndarray) -> np.ndarray:
+        return palm_mat.T @ (p - palm_pos)
+
+    thumb = _capsule(m, d, "thumb_distal_capsule")
+    index = _capsule(m, d, "index_distal_capsule")
+    pt, pi = _closest_points(thumb[0], thumb[1], index[0], index[1])
+    front1 = to_palm(0.5 * (pt + pi)) + np.asarray(FRONT1_OFFSET)
+    lower = "middle" if tri else "ring"
+    pad_now = to_palm(d.geom_xpos[m.geom(f"{lower}_distal_capsule").id].copy())
+    d.qpos[hand.qadr] = hand.targets(d.qpos[hand.qadr], {lower: pre[lower] + 0.05})
+    mujoco.mj_kinematics(m, d)
+    pad_next = to_palm(d.geom_xpos[m.geom(f"{lower}_distal_capsule").id].copy())
+    closing = (pad_next - pad_now) / np.linalg.norm(pad_next - pad_now)
+    r_lower = float(m.geom_size[m.geom(f"{lower}_distal_capsule").id, 0])
+    front2 = pad_now + (r_lower + info.config.stick_radius + 0.004) * closing + np.asarray(FRONT2_OFFSET)
+    rears = REAR_POINTS_TRIFINGER if tri else REAR_POINTS
+    h = info.config.stick_half_length
+    poses = []
+    for rear, front in zip(rears, (front1, front2)):
+        a = size * np.asarray(rear)
+        axis = (front - a) / np.linalg.norm(front - a)
+        centre = a + (h - size * REAR_OVERHANG) * axis
+        poses.append(StickPose(centre, quat_from_x_axis(axis, np.array([0.0, 0.0, 1.0])), axis))
+    return poses[0], poses[1]
+
+
+def grip_keyframe(m: mujoco.MjModel, info: SceneInfo, close_s: float = 0.4, settle_s: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+    """Compute the ``grip`` keyframe: returns (qpos, ctrl) for model ``m``.
+
+    1. Arm at ``ARM_KEYFRAME``, fingers at the pre-grip pose, sticks at ``stick_poses_in_palm``
+       and held there.
+    2. ``close_s`` seconds: every finger's flexion servos drive ``CLOSE_DELTA`` of their range
+       past the pre-grip; fingers stop where they meet a stick.
+    3. The targets become the reached angles plus ``SQUEEZE`` on the fingers that touch; the
+       sticks are released and everything settles for ``settle_s`` seconds.
+    """
+    d = mujoco.MjData(m)
+    mujoco.mj_resetData(m, d)
+    hand = _Hand(m, info)
+    tri = info.hand.name == "trifinger"
+    pre = PREGRIP_TRIFINGER if tri else PREGRIP
+    for name, angle in zip(info.arm_joints, ARM_KEYFRAME):
+        d.joint(name).qpos = angle
+    d.qpos[hand.qadr] = hand.targets(d.qpos[hand.qadr], pre)
+    mujoco.mj_kinematics(m, d)
+    palm_pos = d.body("palm").xpos.copy()
+    palm_mat = d.body("palm").xmat.reshape(3, 3).copy()
+    stick_qpos = []
+    for name, pose in zip(STICK_NAMES, stick_poses_in_palm(m, info)):
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, d.body("palm").xquat.copy(), pose.quat)
+        stick_qpos.append(np.r_[palm_pos + palm_mat @ pose.pos, q])
+    stick_adr = [m.jnt_qposadr[m.joint(f"{s}_free").id] for s in STICK_NAMES]
+    stick_dof = [m.jnt_dofadr[m.joint(f"{s}_free").id] for s in STICK_NAMES]
+
+    def hold_sticks() -> None:
+        for adr, dof, qp in zip(stick_adr, stick_dof, stick_qpos):
+            d.qpos[adr:adr + 7] = qp
+            d.qvel[dof:dof + 6] = 0.0
+
+    d.ctrl[:] = hand.targets(d.qpos[hand.qadr], {f: v + CLOSE_DELTA for f, v in pre.items()})
+    hold_sticks()
+    for _ in range(int(round(close_s / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+        hold_sticks()
+    mujoco.mj_forward(m, d)
+    touching = set()
+    for c in d.contact[: d.ncon]:
+        for g in (c.geom1, c.geom2):
+            touching.add(m.geom(g).name.split("_")[0])
+    ctrl = d.qpos[hand.qadr].copy()
+    for i, f in enumerate(hand.finger):
+        if hand.flex[i] and f in touching:
+            ctrl[i] += SQUEEZE
+    ctrl = np.clip(ctrl, hand.lo, hand.hi)
+    d.ctrl[:] = ctrl
+    d.qvel[:] = 0.0
+    for _ in range(int(round(settle_s / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+    return d.qpos.copy(), ctrl
