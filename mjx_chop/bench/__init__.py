@@ -1,0 +1,1 @@
+"""Benchmarks: throughput and compile time, reported as ratios measured in one run."""

@@ -1,0 +1,186 @@
+"""``mjx-chop``: the command line. Bad input prints one error line and exits with status 2."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+
+from mjx_chop.errors import ConfigError
+
+MODELS_DIR = "models"
+RESULTS_DIR = os.path.join("experiments", "results")
+
+
+def _morphologies(value: str | None) -> list[str]:
+    from mjx_chop.scene import MORPHOLOGIES, SceneConfig
+
+    names = list(MORPHOLOGIES) if value in (None, "all") else value.split(",")
+    for n in names:
+        SceneConfig(morphology=n).validate()
+    return names
+
+
+def model_summary(morphology: str) -> dict:
+    """Counts per morphology (what ``mjx-chop models --json`` prints)."""
+    import mujoco
+
+    from mjx_chop.scene import SceneConfig, build
+
+    cfg = SceneConfig(morphology=morphology)
+    m, info = build(cfg)
+    free = sum(1 for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE)
+    return {
+        "morphology": morphology,
+        "nq": m.nq,
+        "nv": m.nv,
+        "nu": m.nu,
+        "hand_dof": len(info.hand_joints),
+        "arm_dof": len(info.arm_joints),
+        "free_bodies": free,
+        "contact_pairs": m.npair,
+        "fingers": list(info.hand.finger_names),
+        "stick_length_m": 2 * cfg.stick_half_length,
+        "stick_radius_m": cfg.stick_radius,
+    }
+
+
+def cmd_models(args: argparse.Namespace) -> int:
+    from mjx_chop.scene import SceneConfig, export_mjcf
+
+    names = _morphologies(args.morphology)
+    rows = [model_summary(n) for n in names]
+    if args.export:
+        for n in names:
+            path = export_mjcf(SceneConfig(morphology=n), os.path.join(args.export, f"scene_{n}.xml"))
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        keys = ["morphology", "nq", "nv", "nu", "hand_dof", "arm_dof", "free_bodies", "contact_pairs"]
+        print(" ".join(f"{k:>13}" for k in keys))
+        for r in rows:
+            print(" ".join(f"{r[k]!s:>13}" for k in keys))
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from mjx_chop.scene import SceneConfig, build
+    from mjx_chop.sim.render import render_views, save_png
+
+    _morphologies(args.morphology)
+    m, _ = build(SceneConfig(morphology=args.morphology))
+    path = save_png(render_views(m, m.key("grip").qpos), args.out)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Build the models, simulate a batch of the standard scene, print the benchmark line, render."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import mjx_chop
+    from mjx_chop.scene import SceneConfig, build, export_mjcf
+    from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
+    from mjx_chop.sim.render import render_views, save_png
+
+    if args.batch < 1 or args.steps < 1:
+        raise ConfigError(f"--batch={args.batch} and --steps={args.steps} must be ≥ 1")
+    mjx_chop.enable_compilation_cache()
+    for n in _morphologies("all"):
+        export_mjcf(SceneConfig(morphology=n), os.path.join(MODELS_DIR, f"scene_{n}.xml"))
+    print(f"models: exported {len(_morphologies('all'))} scenes to {MODELS_DIR}/")
+    env = ChopsticksEnv(EnvConfig(impl=args.impl))
+    keys = jax.random.split(jax.random.key(args.seed), args.batch)
+    reset = jax.jit(jax.vmap(env.reset))
+
+    @jax.jit
+    def rollout(states, key):
+        def body(s, k):
+            a = 0.1 * jax.random.uniform(k, (args.batch, env.action_size), minval=-1, maxval=1)
+            s = jax.vmap(env.step)(s, a)
+            return s, (s.reward, s.done)
+
+        return jax.lax.scan(body, states, jax.random.split(key, args.steps))
+
+    t = time.perf_counter()
+    states = reset(keys)
+    compiled = rollout.lower(states, jax.random.key(1)).compile()
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    states, (rewards, dones) = compiled(states, jax.random.key(1))
+    jax.block_until_ready(states)
+    run_s = time.perf_counter() - t
+    sps = args.batch * args.steps / run_s
+    print(
+        f"bench: impl={env.impl} batch={args.batch} steps={args.steps} "
+        f"env_steps/s={sps:,.0f} physics_steps/s={sps * env.config.scene.n_substeps:,.0f} "
+        f"compile_s={compile_s:.1f} mean_reward={float(jnp.mean(rewards)):.3f} "
+        f"done_frac={float(jnp.mean(dones[-1])):.2f} finite={bool(np.all(np.isfinite(np.asarray(states.physics.qpos))))}"
+    )
+    m, _ = build(env.config.scene)
+    path = save_png(render_views(m, np.asarray(m.key("grip").qpos)), args.out)
+    print(f"render: wrote {path}")
+    return 0
+
+
+def cmd_bench_sim(args: argparse.Namespace) -> int:
+    from mjx_chop.bench import sim
+    from mjx_chop.sim.backends import IMPLS
+
+    impls = args.impl.split(",")
+    for i in impls:
+        if i not in IMPLS:
+            from mjx_chop.errors import unknown
+
+            raise unknown("impl", i, IMPLS)
+    batches = None
+    if args.quick:
+        batches = {"c": (1, 64), "jax": (1, 32), "warp": (1, 256)}
+    sim.run(impls=impls, batches=batches, out=args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("models", help="build every morphology; print counts; --export writes MJCF")
+    s.add_argument("--morphology", default="all", help="comma list or 'all' (standard, long, large, trifinger)")
+    s.add_argument("--json", action="store_true", help="print JSON")
+    s.add_argument("--export", metavar="DIR", help="write scene_<morphology>.xml files here")
+    s.set_defaults(fn=cmd_models)
+    s = sub.add_parser("render", help="render the grip keyframe to a PNG")
+    s.add_argument("--morphology", default="standard")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_standard.png"))
+    s.set_defaults(fn=cmd_render)
+    s = sub.add_parser("demo", help="models, a simulated batch, the benchmark line and a PNG")
+    s.add_argument("--impl", default=None, help="jax, warp or c (default: c on CPU, jax on GPU)")
+    s.add_argument("--batch", type=int, default=64)
+    s.add_argument("--steps", type=int, default=100, help="control steps (100 Hz)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "demo_grip.png"))
+    s.set_defaults(fn=cmd_demo)
+    s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
+    s.add_argument("--impl", default="c,jax", help="comma list of backends")
+    s.add_argument("--quick", action="store_true", help="two batch sizes per backend")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_sim.json"))
+    s.set_defaults(fn=cmd_bench_sim)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.fn(args) or 0)
+    except ConfigError as e:
+        print(f"mjx-chop: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

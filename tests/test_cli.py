@@ -1,0 +1,34 @@
+"""The console script: JSON model summary and bad input → one error line, exit status 2."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mjx_chop.cli import main
+
+
+def test_models_json(capsys) -> None:
+    assert main(["models", "--json", "--morphology", "standard,trifinger"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    std, tri = rows
+    assert (std["nq"], std["nv"], std["nu"], std["hand_dof"], std["arm_dof"], std["free_bodies"]) == (58, 55, 37, 30, 7, 3)
+    assert tri["hand_dof"] == 12
+    assert std["stick_length_m"] == pytest.approx(0.26) and std["stick_radius_m"] == pytest.approx(0.004)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["models", "--morphology", "octopus"], "unknown morphology 'octopus'"),
+        (["bench-sim", "--impl", "cuda"], "unknown impl 'cuda'; allowed: jax, warp, c"),
+        (["demo", "--batch", "0"], "--batch=0"),
+    ],
+)
+def test_bad_input_exits_2(argv, message) -> None:
+    proc = subprocess.run([sys.executable, "-m", "mjx_chop.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr
