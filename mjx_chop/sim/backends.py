@@ -200,7 +200,12 @@ class NativeBackend(Backend):
                 m, self._datas, state, control, nstep=self.n_substeps, initial_warmstart=warm_,
                 skip_checks=False,
             )
-        last, sens = st[:, -1], sens[:, -1]
+        last, sens = st[:, -1].copy(), sens[:, -1]
+        # MuJoCo resets a diverged MjData to qpos0 (time back to 0) instead of failing. Turn a
+        # non-finite input or such a silent reset into NaN so the env marks the step unstable.
+        expected_time = state[:, 0] + self.n_substeps * m.opt.timestep
+        bad = ~np.all(np.isfinite(state[:, 1:self._tail]), axis=1) | (np.abs(last[:, 0] - expected_time) > 1e-6)
+        last[bad, 1:self._tail] = np.nan
         f32 = np.float32 if qpos.dtype == np.float32 else np.float64
 
         def shape(a: np.ndarray, k: int) -> np.ndarray:

@@ -1,0 +1,35 @@
+# Thin wrappers: every target calls the `mjx-chop` console script inside .venv.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test models render bench bench-sim clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/mjx-chop demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+models: $(STAMP)
+	$(BIN)/mjx-chop models --export models
+
+render: $(STAMP)
+	$(BIN)/mjx-chop render
+
+bench-sim: $(STAMP)
+	$(BIN)/mjx-chop bench-sim
+
+bench: bench-sim
+
+clean:
+	rm -rf $(VENV) .pytest_cache

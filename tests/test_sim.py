@@ -1,0 +1,155 @@
+"""Simulation core on the reduced scene: MJX against native MuJoCo, grip hold, robustness,
+non-finite handling, determinism. One compiled rollout per backend is shared by the module."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from mjx_chop.errors import ConfigError
+from mjx_chop.scene import reduced_config
+from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
+
+# Named tolerances for MJX vs native MuJoCo after 100 physics steps (25 control steps of 4
+# sub-steps) from the same state with the same controls. Contacts make the two engines
+# diverge slowly (different collision and solver arithmetic, float32 vs float64).
+HAND_QPOS_ATOL = 0.02  # rad
+STICK_POS_ATOL = 0.003  # m
+# Grip hold: the keyframe grip keeps both stick tips within this distance of their start for
+# HOLD_SECONDS (measured drift is reported by the test; see README for the 5 s figure).
+HOLD_SECONDS = 1.0
+HOLD_TIP_BOUND = 0.015  # m
+
+N_COMPARE = 25  # control steps
+BATCH = 8
+
+
+def _rollout_fn(env: ChopsticksEnv):
+    def rollout(states, actions):
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            return s, (s.physics.qpos, s.reward, s.done)
+
+        return jax.lax.scan(body, states, actions)
+
+    return jax.jit(rollout)
+
+
+@pytest.fixture(scope="module")
+def envs():
+    cfg = reduced_config()
+    return {impl: ChopsticksEnv(EnvConfig(scene=cfg, impl=impl, reset_noise=0.005)) for impl in ("jax", "c")}
+
+
+@pytest.fixture(scope="module")
+def rollouts(envs):
+    return {impl: _rollout_fn(env) for impl, env in envs.items()}
+
+
+def _tips_world(m: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    return np.array([d.site("stick1_tip").xpos, d.site("stick2_tip").xpos])
+
+
+def test_mjx_matches_native(envs, rollouts) -> None:
+    keys = jax.random.split(jax.random.key(0), BATCH)
+    actions = 0.01 * jax.random.uniform(jax.random.key(1), (N_COMPARE, BATCH, envs["jax"].action_size), minval=-1, maxval=1)
+    out = {}
+    for impl in ("jax", "c"):
+        s0 = jax.jit(jax.vmap(envs[impl].reset))(keys)
+        _, (qpos, _, _) = rollouts[impl](s0, actions)
+        out[impl] = np.asarray(qpos)
+    env = envs["jax"]
+    hand = np.asarray(env.hand_qadr)
+    err_hand = np.abs(out["jax"][..., hand] - out["c"][..., hand]).max()
+    m = env.mj_model
+    adr = [m.jnt_qposadr[m.joint(f"stick{i}_free").id] for i in (1, 2)]
+    err_stick = max(np.abs(out["jax"][..., a:a + 3] - out["c"][..., a:a + 3]).max() for a in adr)
+    print(f"MJX vs native after {N_COMPARE * env.config.scene.n_substeps} physics steps: "
+          f"hand qpos {err_hand:.2e} rad, stick position {err_stick:.2e} m")
+    assert err_hand < HAND_QPOS_ATOL and err_stick < STICK_POS_ATOL
+
+
+@pytest.mark.parametrize("impl", ["jax", "c"])
+def test_grip_holds(envs, impl) -> None:
+    env = ChopsticksEnv(EnvConfig(scene=reduced_config(), impl=impl))
+    n = int(round(HOLD_SECONDS / env.dt))
+    s = jax.jit(env.reset)(jax.random.key(0))
+    tips0 = _tips_world(env.mj_model, np.asarray(s.physics.qpos))
+
+    @jax.jit
+    def hold(s):
+        return jax.lax.scan(lambda s, _: (env.step(s, jnp.zeros(env.action_size)), None), s, None, length=n)[0]
+
+    s = hold(s)
+    drift = np.linalg.norm(_tips_world(env.mj_model, np.asarray(s.physics.qpos)) - tips0, axis=1)
+    print(f"{impl}: stick tip drift after {HOLD_SECONDS} s: {1000 * drift[0]:.2f} mm, {1000 * drift[1]:.2f} mm")
+    assert np.all(drift < HOLD_TIP_BOUND)
+
+
+def test_random_actions_stay_finite() -> None:
+    """1000 random-action control steps at batch 64 (MJX-JAX): no NaN anywhere."""
+    env = ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="jax"))
+    batch, steps = 64, 1000
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(3), batch))
+
+    @jax.jit
+    def run(states, key):
+        def body(s, k):
+            return jax.vmap(env.step)(s, jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)), None
+
+        return jax.lax.scan(body, states, jax.random.split(key, steps))[0]
+
+    s = run(states, jax.random.key(4))
+    assert np.all(np.isfinite(np.asarray(s.physics.qpos)))
+    assert np.all(np.isfinite(np.asarray(s.physics.qvel)))
+    assert np.all(np.isfinite(np.asarray(s.obs["state"])))
+
+
+@pytest.mark.parametrize("impl", ["jax", "c"])
+def test_nonfinite_state_is_done_not_propagated(envs, impl) -> None:
+    env = envs[impl]
+    s = jax.jit(env.reset)(jax.random.key(0))
+    bad_qvel = s.physics.qvel.at[3].set(jnp.nan)
+    physics = s.physics.replace(qvel=bad_qvel)
+    if impl == "jax":
+        physics = physics.replace(mjx_data=physics.mjx_data.replace(qvel=bad_qvel))
+    s_bad = s.replace(physics=physics)
+    out = jax.jit(env.step)(s_bad, jnp.zeros(env.action_size))
+    assert float(out.done) == 1.0
+    assert float(out.metrics["unstable"]) == 1.0
+    assert float(out.reward) == 0.0
+    # the diverged step is discarded: the state stays what it was before the step
+    np.testing.assert_array_equal(np.asarray(out.physics.qpos), np.asarray(s_bad.physics.qpos))
+
+
+def test_same_key_same_state_bitwise(envs, rollouts) -> None:
+    env = envs["jax"]
+    keys = jax.random.split(jax.random.key(7), BATCH)
+    actions = jax.random.uniform(jax.random.key(8), (N_COMPARE, BATCH, env.action_size), minval=-1, maxval=1)
+    runs = []
+    for _ in range(2):
+        s = jax.jit(jax.vmap(env.reset))(keys)
+        s, _ = rollouts["jax"](s, actions)
+        runs.append(np.asarray(s.physics.qpos))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    other = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(9), BATCH))
+    assert not np.array_equal(np.asarray(other.physics.qpos), np.asarray(jax.jit(jax.vmap(env.reset))(keys).physics.qpos))
+
+
+def test_backends_share_observation_layout(envs) -> None:
+    sj = jax.jit(envs["jax"].reset)(jax.random.key(0))
+    sc = jax.jit(envs["c"].reset)(jax.random.key(0))
+    assert sj.obs["state"].shape == sc.obs["state"].shape == (envs["jax"].observation_size,)
+    np.testing.assert_allclose(np.asarray(sj.obs["state"]), np.asarray(sc.obs["state"]), atol=2e-3)
+
+
+def test_unknown_impl_and_model_fields_on_native() -> None:
+    with pytest.raises(ConfigError, match="unknown impl 'cuda'; allowed: jax, warp, c"):
+        ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="cuda"))
+    with pytest.raises(ConfigError, match="needs a CUDA GPU"):
+        ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="warp"))
