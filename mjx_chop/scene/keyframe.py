@@ -1,11 +1,13 @@
-"""The default grip keyframe: the T-pose arm with the sticks held in the standard style.
+"""The default grip keyframe: the T-pose arm with the sticks in the hand.
 
-The sticks get a designed pose relative to the palm (``stick_poses_in_palm``). The finger
-joints are then found by a small host-side least-squares fit (scipy on ``mj_kinematics``): each
-assigned capsule touches its stick, every other hand capsule keeps clear of both sticks, joints
-stay in range. PD targets close the touching fingers a little further (``squeeze``) so that the
-grip presses, and a short native-MuJoCo settle lets the contacts find equilibrium; the settled
-state is the keyframe ``grip``. This is build-time only; the jittable grip IK is grip/ (issue 3).
+The fingers are put in a pre-grip pose (``PREGRIP``, fractions of each flexion range); the
+sticks get a designed pose relative to the palm (``stick_poses_in_palm``: stick 1 from over the
+index knuckle to between the thumb and index tips, stick 2 from under the web to ahead of the
+ring tip). With the sticks held in place the fingers then close until they meet them, the PD
+targets become the reached angles plus ``SQUEEZE`` on the fingers that touch, the sticks are
+released and a short native-MuJoCo settle gives the keyframe ``grip``. Build-time only.
+Known limit: this grip holds the sticks for about 1 s, not 5 s (issue 2 note); the jittable
+grip IK of issue 3 is meant to replace the designed stick lines.
 """
 from __future__ import annotations
 
