@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Callable
-
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -139,7 +137,6 @@ class NativeBackend(Backend):
         self.nstate = mujoco.mj_stateSize(model, _STATE_SPEC)
         m = model
         # Offsets of the FULLPHYSICS components (time, qpos, qvel, act, ...) in the state vector.
-        self._time = 0
         self._qpos = slice(1, 1 + m.nq)
         self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
         self._act = slice(1 + m.nq + m.nv, 1 + m.nq + m.nv + m.na)
@@ -244,5 +241,3 @@ def make_backend(model: mujoco.MjModel, n_substeps: int, impl: str | None = None
         return NativeBackend(model, n_substeps, nthread)
     return MjxBackend(model, n_substeps, impl)
 
-
-Stepper = Callable[[Physics, jax.Array], Physics]
