@@ -84,6 +84,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import numpy as np
 
     import mjx_chop
+    from mjx_chop.bench.sim import random_rollout
     from mjx_chop.scene import SceneConfig, build, export_mjcf
     from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
     from mjx_chop.sim.render import render_views, save_png
@@ -97,20 +98,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     env = ChopsticksEnv(EnvConfig(impl=args.impl))
     keys = jax.random.split(jax.random.key(args.seed), args.batch)
     reset = jax.jit(jax.vmap(env.reset))
-
-    @jax.jit
-    def rollout(states, key):
-        def body(s, k):
-            a = 0.1 * jax.random.uniform(k, (args.batch, env.action_size), minval=-1, maxval=1)
-            s = jax.vmap(env.step)(s, a)
-            return s, (s.reward, s.done)
-
-        return jax.lax.scan(body, states, jax.random.split(key, args.steps))
-
     t = time.perf_counter()
     states = reset(keys)
-    compiled = rollout.lower(states, jax.random.key(1)).compile()
+    compiled = random_rollout(env, args.batch, args.steps).lower(states, jax.random.key(1)).compile()
     compile_s = time.perf_counter() - t
+    jax.block_until_ready(compiled(states, jax.random.key(0)))  # warm-up: thread pools, first call
     t = time.perf_counter()
     states, (rewards, dones) = compiled(states, jax.random.key(1))
     jax.block_until_ready(states)

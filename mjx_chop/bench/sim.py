@@ -42,27 +42,32 @@ def native_rollout_rate(model: mujoco.MjModel, qpos0: np.ndarray, ctrl0: np.ndar
     return nbatch * nstep / dt
 
 
+def random_rollout(env: ChopsticksEnv, batch: int, n_ctrl_steps: int, action_scale: float = 0.1):
+    """``rollout(states, key) -> (states, (reward, done))``: ``n_ctrl_steps`` vmapped steps with
+    uniform random actions in ±``action_scale``; rewards and dones have shape (n_ctrl_steps, batch)."""
+
+    def rollout(states, key):
+        def body(s, k):
+            a = action_scale * jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)
+            s = jax.vmap(env.step)(s, a)
+            return s, (s.reward, s.done)
+
+        return jax.lax.scan(body, states, jax.random.split(key, n_ctrl_steps))
+
+    return jax.jit(rollout)
+
+
 def backend_rate(env: ChopsticksEnv, batch: int, n_ctrl_steps: int, seed: int = 0) -> dict[str, float]:
     """Env steps/s of ``jit(vmap(step))`` scanned over ``n_ctrl_steps``; compile time separately."""
     keys = jax.random.split(jax.random.key(seed), batch)
     states = jax.jit(jax.vmap(env.reset))(keys)
-
-    def rollout(states, key):
-        def body(s, k):
-            a = 0.1 * jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)
-            return jax.vmap(env.step)(s, a), None
-
-        states, _ = jax.lax.scan(body, states, jax.random.split(key, n_ctrl_steps))
-        return states
-
-    fn = jax.jit(rollout)
     t = time.perf_counter()
-    compiled = fn.lower(states, jax.random.key(1)).compile()
+    compiled = random_rollout(env, batch, n_ctrl_steps).lower(states, jax.random.key(1)).compile()
     compile_s = time.perf_counter() - t
-    out = compiled(states, jax.random.key(2))
+    out, _ = compiled(states, jax.random.key(2))
     jax.block_until_ready(out)  # first run (thread pools, caches)
     t = time.perf_counter()
-    out = compiled(out, jax.random.key(3))
+    out, _ = compiled(out, jax.random.key(3))
     jax.block_until_ready(out)
     run_s = time.perf_counter() - t
     env_sps = batch * n_ctrl_steps / run_s

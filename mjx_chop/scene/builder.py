@@ -130,22 +130,7 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
 
     arm_joints: list[str] = []
     if cfg.arm:
-        upper = world.add_body(name="upper_arm", pos=list(SHOULDER_POS))
-        for jname, axis, rng in ARM_JOINTS[:3]:
-            upper.add_joint(name=jname, axis=list(axis), range=list(rng), armature=cfg.arm_armature)
-            arm_joints.append(jname)
-        upper.add_geom(name="upper_arm_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, UPPER_ARM, 0, 0],
-                       size=[0.035, 0, 0], density=1000.0, rgba=[0.4, 0.45, 0.55, 1], contype=0, conaffinity=0)
-        fore = upper.add_body(name="forearm", pos=[UPPER_ARM, 0, 0])
-        jname, axis, rng = ARM_JOINTS[3]
-        fore.add_joint(name=jname, axis=list(axis), range=list(rng), armature=cfg.arm_armature)
-        arm_joints.append(jname)
-        fore.add_geom(name="forearm_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, FOREARM - 0.03, 0, 0],
-                      size=[0.028, 0, 0], density=1000.0, rgba=[0.4, 0.45, 0.55, 1], contype=0, conaffinity=0)
-        palm = fore.add_body(name="palm", pos=[FOREARM, 0, 0])
-        for jname, axis, rng in ARM_JOINTS[4:]:
-            palm.add_joint(name=jname, axis=list(axis), range=list(rng), armature=cfg.arm_armature / 4)
-            arm_joints.append(jname)
+        palm, arm_joints = add_arm(world, cfg.arm_armature)
     else:
         # Reduced scene: the palm is fixed in the world where the keyframe's arm puts it.
         pos, quat = keyframe_palm_pose()
@@ -230,7 +215,6 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
     for f in geom.finger_names:
         spec.add_sensor(name=f"{f}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE,
                         objname=f"{f}_pad")
-    n_pairs = len(hand_contacts) * 2 + 1 + (2 if cfg.table else 0) + len(object_names) * (3 if cfg.table else 2)
     info = SceneInfo(
         config=cfg,
         hand=geom,
@@ -239,9 +223,34 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
         hand_contact_geoms=tuple(hand_contacts),
         tip_sites=tuple(hand_names["tip_sites"]),
         object_names=tuple(object_names),
-        n_pairs=n_pairs,
+        n_pairs=len(spec.pairs),
     )
     return spec, info
+
+
+def add_arm(world: mujoco.MjsBody, armature: float) -> tuple[mujoco.MjsBody, list[str]]:
+    """Shoulder (3 hinges), elbow, and the ``palm`` body carrying the 3 wrist hinges.
+
+    Returns the palm body and the arm joint names in ARM_JOINTS order.
+    """
+    names: list[str] = []
+
+    def joints(body: mujoco.MjsBody, spec_rows, arm: float) -> None:
+        for jname, axis, rng in spec_rows:
+            body.add_joint(name=jname, axis=list(axis), range=list(rng), armature=arm)
+            names.append(jname)
+
+    upper = world.add_body(name="upper_arm", pos=list(SHOULDER_POS))
+    joints(upper, ARM_JOINTS[:3], armature)
+    upper.add_geom(name="upper_arm_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, UPPER_ARM, 0, 0],
+                   size=[0.035, 0, 0], density=1000.0, rgba=[0.4, 0.45, 0.55, 1], contype=0, conaffinity=0)
+    fore = upper.add_body(name="forearm", pos=[UPPER_ARM, 0, 0])
+    joints(fore, ARM_JOINTS[3:4], armature)
+    fore.add_geom(name="forearm_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, FOREARM - 0.03, 0, 0],
+                  size=[0.028, 0, 0], density=1000.0, rgba=[0.4, 0.45, 0.55, 1], contype=0, conaffinity=0)
+    palm = fore.add_body(name="palm", pos=[FOREARM, 0, 0])
+    joints(palm, ARM_JOINTS[4:], armature / 4)
+    return palm, names
 
 
 def keyframe_palm_pose() -> tuple[np.ndarray, np.ndarray]:
@@ -250,27 +259,14 @@ def keyframe_palm_pose() -> tuple[np.ndarray, np.ndarray]:
 
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
-    upper = spec.worldbody.add_body(name="upper_arm", pos=list(SHOULDER_POS))
-    for jname, axis, _ in ARM_JOINTS[:3]:
-        upper.add_joint(name=jname, axis=list(axis))
-    upper.add_geom(size=[0.01, 0, 0])
-    fore = upper.add_body(name="forearm", pos=[UPPER_ARM, 0, 0])
-    fore.add_joint(name=ARM_JOINTS[3][0], axis=list(ARM_JOINTS[3][1]))
-    fore.add_geom(size=[0.01, 0, 0])
-    palm = fore.add_body(name="palm", pos=[FOREARM, 0, 0])
-    for jname, axis, _ in ARM_JOINTS[4:]:
-        palm.add_joint(name=jname, axis=list(axis))
+    spec.compiler.autolimits = True
+    palm, _ = add_arm(spec.worldbody, 0.0)
     palm.add_geom(size=[0.01, 0, 0])
     m = spec.compile()
     d = mujoco.MjData(m)
     d.qpos[:] = ARM_KEYFRAME
     mujoco.mj_kinematics(m, d)
     return d.body("palm").xpos.copy(), d.body("palm").xquat.copy()
-
-
-def stick_length(cfg: SceneConfig) -> float:
-    """Length of the stick's cylindrical part (m): 2 × half-length."""
-    return 2 * cfg.stick_half_length
 
 
 def quat_from_x_axis(x_axis: np.ndarray, up_hint: np.ndarray) -> np.ndarray:

@@ -76,11 +76,6 @@ class HandGeometry:
     def finger_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.fingers)
 
-    @property
-    def scale_length(self) -> float:
-        """Typical finger length (m), used to scale offsets that depend on hand size."""
-        return float(np.mean([sum(f.bones[-3:]) for f in self.fingers]))
-
 
 def _standard_geometry() -> HandGeometry:
     long = []

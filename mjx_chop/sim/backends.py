@@ -153,7 +153,7 @@ class NativeBackend(Backend):
             lead = qpos.shape[:-1]
             qpos, qvel, ctrl = (np.asarray(a, np.float64).reshape(-1, a.shape[-1]) for a in (qpos, qvel, ctrl))
             out = np.zeros((qpos.shape[0], m.nsensordata))
-            d = mujoco.MjData(m)
+            d = self._datas[0]
             for i in range(qpos.shape[0]):
                 d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], ctrl[i]
                 mujoco.mj_forward(m, d)
