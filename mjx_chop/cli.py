@@ -138,6 +138,22 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_styles(args: argparse.Namespace) -> int:
+    from mjx_chop.grip.styles import style_table
+    from mjx_chop.scene.hand import hand_geometry
+
+    names = hand_geometry(args.hand).finger_names
+    rows = style_table(len(names), names)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{len(rows)} valid styles for the {args.hand} hand ({len(names)} fingers: {', '.join(names)})")
+    print(f"{'style':<12} {'name':<16} {'stick 1 (upper)':<28} stick 2 (lower)")
+    for r in rows:
+        print(f"{r['style']:<12} {r['name'] or '-':<16} {'+'.join(r['stick1']):<28} {'+'.join(r['stick2'])}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -146,6 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print JSON")
     s.add_argument("--export", metavar="DIR", help="write scene_<morphology>.xml files here")
     s.set_defaults(fn=cmd_models)
+    s = sub.add_parser("styles", help="the valid gripping styles of a hand (paper §5.2 pruning)")
+    s.add_argument("--hand", default="standard", help="morphology: standard, long, large, trifinger")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(fn=cmd_styles)
     s = sub.add_parser("render", help="render the grip keyframe to a PNG")
     s.add_argument("--morphology", default="standard")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_standard.png"))
