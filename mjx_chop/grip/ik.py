@@ -1,0 +1,308 @@
+"""Grip-pose IK (paper Eq. ik_loss, SPEC §4): (style, x) → hand joint angles q.
+
+    min_q  Σ_i m_i ‖f_i(q) − p_i(x_i)‖² + Σ_{capsules, sticks} clog(δ, z0)
+
+* Touching finger i (mask m_i = 1, stick c_i) has one decision variable x_i: the distance (m)
+  from its stick's rear end, along the stick, of its contact point. ``p_i(x, θ_i)`` lies on the
+  stick surface at angle θ_i around the stick from the finger's preferred side
+  (``SIDE_NORMALS``: thumb, index and middle finger pinch the upper stick from different sides,
+  ring/little finger support the lower one from below). θ is solved together with q, with a
+  prior ``SIDE_WEIGHT``·(1 − cos θ) that keeps the contact on the preferred side when it can be
+  reached, so a target is unreachable only if the finger cannot touch the stick at x at all.
+* ``f_i(q)``: the point of fingertip capsule i's surface closest to p_i.
+* ``δ``: capsule–capsule clearance between hand capsules and sticks, kept positive by the clamped
+  log barrier clog(z, z0) = −(z − z0)²/z · ln(z/z0) for 0 < z < z0. Fingertips that must stay
+  off the sticks use z0 = ``CLEAR_Z0`` (they keep > 5 mm), every other capsule z0 = 1 mm.
+* Joint limits: q = mid + half·tanh(u), optimised in u with optax L-BFGS from the T-pose.
+
+The style enters only as data (a mask and a stick one-hot per finger), so one compiled program
+serves every style of a hand, and ``jax.vmap`` runs a batch of candidate x in one call.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import optax
+
+from mjx_chop.errors import ConfigError
+from mjx_chop.grip.geometry import HandKinematics, capsule_distance, closest_on_segment
+from mjx_chop.grip.styles import Style
+from mjx_chop.scene.builder import SceneInfo
+
+IK_Z0 = 0.001  # m, barrier width of the paper's clog(δ, 0.001)
+CLEAR_Z0 = 0.007  # m, barrier width for fingertips that must stay off the sticks
+X_RANGE = (0.02, 0.13)  # m from the rear end: the stick's rear half, where fingers hold it
+X_GRID = 12  # candidate positions per finger and stick when choosing the default x
+PENETRATION_WEIGHT = 1e7  # quadratic continuation of the barrier below z = 0 (from a penetrating start)
+RESIDUAL_WEIGHT = 1e6  # per m²: 1 mm of residual costs 1
+REG_WEIGHT = 1e-4  # pull towards the T-pose, per rad²
+SIDE_WEIGHT = 0.05  # prior keeping each contact on its finger's preferred side of the stick
+REACHED = 0.001  # m: a contact whose residual is below this counts as reached
+
+
+@dataclasses.dataclass(frozen=True)
+class StickLayout:
+    """The two sticks in the palm frame (the T-pose grip): rear end points (2, 3) m, unit axes
+    (2, 3) rear → tip, radius m, length m (cylinder part)."""
+
+    rear: np.ndarray
+    axis: np.ndarray
+    radius: float
+    length: float
+
+    def centre(self, k: int) -> np.ndarray:
+        return self.rear[k] + 0.5 * self.length * self.axis[k]
+
+
+def default_stick_layout(info: SceneInfo) -> StickLayout:
+    """Default sticks relative to the palm, scaled with the hand.
+
+    Stick 2 (lower) passes just under the thumb–index web and runs distally, ulnarly and
+    palmarly; stick 1 (upper) starts 3 cm to its radial/dorsal side and their tips meet.
+    """
+    cfg, g = info.config, info.hand
+    size = g.palm_radius / 0.012 if g.name != "trifinger" else 1.0
+    r, length = cfg.stick_radius, 2 * cfg.stick_half_length
+    d2 = np.array([0.9, -0.32, -0.35])
+    if g.web_from is not None and g.web_to is not None:
+        support = np.array([0.04, 0.03, -0.025]) * size
+    else:
+        support = np.array([0.08, 0.0, -0.03])
+        d2 = np.array([0.9, -0.1, -0.4])
+    d2 /= np.linalg.norm(d2)
+    side = np.array([0.0, 0.5, 0.85])
+    side -= side.dot(d2) * d2
+    side /= np.linalg.norm(side)
+    rear_overhang = 0.07 * size  # m of stick behind the support point
+    rear2 = support - rear_overhang * d2
+    tip2 = rear2 + length * d2
+    tip1 = tip2 + 2.1 * r * side
+    rear1 = rear2 + 0.03 * size * side
+    d1 = (tip1 - rear1) / np.linalg.norm(tip1 - rear1)
+    return StickLayout(np.stack([rear1, rear2]), np.stack([d1, d2]), r, length)
+
+
+# Side of its stick each finger touches (palm frame, projected ⟂ to the stick): thumb from the
+# palmar/radial side, index from the dorsal side, the others from the ulnar side (below).
+SIDE_NORMALS = {
+    ("thumb", 1): (0.0, 0.5, -1.0),
+    ("index", 1): (0.0, 0.3, 1.0),
+    ("middle", 1): (0.0, -1.0, -0.3),
+    ("ring", 1): (0.0, -1.0, -0.3),
+    ("little", 1): (0.0, -1.0, -0.3),
+    ("thumb", 2): (0.0, 0.3, -1.0),
+    ("index", 2): (0.0, -0.3, 1.0),
+    ("middle", 2): (0.0, -1.0, -0.5),
+    ("ring", 2): (0.0, -1.0, -0.5),
+    ("little", 2): (0.0, -1.0, -0.5),
+}
+
+
+def clog(z: jax.Array, z0: float) -> jax.Array:
+    """Clamped log barrier −(z − z0)²/z · ln(z/z0) on (0, z0), 0 above z0; below 0 a steep
+    quadratic continues it so that a penetrating start still has a finite, useful gradient."""
+    zc = jnp.maximum(z, 1e-5)
+    barrier = jnp.where(z < z0, -((zc - z0) ** 2) / zc * jnp.log(zc / z0), 0.0)
+    return barrier + PENETRATION_WEIGHT * jnp.minimum(z, 0.0) ** 2
+
+
+@dataclasses.dataclass(frozen=True)
+class StyleArrays:
+    """A style as data: ``mask`` (N,) 1 for touching fingers; ``stick`` (N,) 0/1 index."""
+
+    mask: jax.Array
+    stick: jax.Array
+
+
+jax.tree_util.register_dataclass(StyleArrays, data_fields=["mask", "stick"], meta_fields=[])
+
+
+@dataclasses.dataclass(frozen=True)
+class IKResult:
+    """Per candidate: q (nq_hand,), residual (N,) m ‖f_i − p_i‖ (0 where not touching),
+    penetration (N,) m of each touching fingertip into its stick (≥ 0, 0 where not touching),
+    clearance (N,) m of every fingertip to the nearer stick (negative = penetrating), loss (),
+    theta (N,) rad: where around its stick each contact ended up, from the preferred side."""
+
+    q: jax.Array
+    residual: jax.Array
+    penetration: jax.Array
+    clearance: jax.Array
+    loss: jax.Array
+    theta: jax.Array
+
+
+jax.tree_util.register_dataclass(IKResult, data_fields=["q", "residual", "penetration", "clearance", "loss", "theta"],
+                                 meta_fields=[])
+
+
+class GripIK:
+    """Host-side holder of the static problem (hand tree, stick layout, index tables)."""
+
+    def __init__(self, m: mujoco.MjModel, info: SceneInfo, layout: StickLayout | None = None, iterations: int = 300):
+        self.info = info
+        self.kin = HandKinematics.from_model(m, info)
+        self.layout = layout or default_stick_layout(info)
+        self.iterations = iterations
+        self.fingers = info.hand.finger_names
+        caps = self.kin.capsules
+        self.tip_index = np.array([caps.index(f"{f}_distal_capsule") for f in self.fingers])
+        normals = np.zeros((len(self.fingers), 2, 3))
+        for i, f in enumerate(self.fingers):
+            for k in range(2):
+                n = np.asarray(SIDE_NORMALS.get((f, k + 1), SIDE_NORMALS[("middle", k + 1)]), float)
+                a = self.layout.axis[k]
+                n = n - n.dot(a) * a
+                normals[i, k] = n / np.linalg.norm(n)
+        self.normals = normals
+        self.q_tpose = self._tpose(m)
+
+    # --------------------------------------------------------------- set-up (host)
+    def _tpose(self, m: mujoco.MjModel) -> np.ndarray:
+        """The IK's initial pose (Fig. pose_pregrasping): fingers lightly curled."""
+        from mjx_chop.scene.keyframe import PREGRIP, PREGRIP_TRIFINGER, _is_flexion
+
+        frac = PREGRIP_TRIFINGER if self.info.hand.name == "trifinger" else PREGRIP
+        q = np.zeros(len(self.kin.joint_names))
+        for i, j in enumerate(self.kin.joint_names):
+            f = j.split("_")[0]
+            if _is_flexion(j) and f in frac:
+                q[i] = self.kin.lower[i] + frac[f] * (self.kin.upper[i] - self.kin.lower[i])
+        return np.clip(q, self.kin.lower, self.kin.upper)
+
+    @functools.cached_property
+    def x_default(self) -> np.ndarray:
+        """(N, 2) default x of each finger on each stick: the reachable contact position.
+
+        For every finger and stick, ``X_GRID`` candidate positions are solved with that finger
+        alone touching (one batched call of the IK); the x with the smallest residual wins, so
+        default targets are ones the finger can reach. Computed once, on first use.
+        """
+        n = len(self.fingers)
+        grid = np.linspace(*X_RANGE, X_GRID)
+        fingers, sticks, xs = np.meshgrid(np.arange(n), np.arange(2), grid, indexing="ij")
+        fingers, sticks, xs = fingers.ravel(), sticks.ravel(), xs.ravel()
+        mask = np.eye(n, dtype=np.float32)[fingers]
+        x = np.zeros((len(xs), n), np.float32)
+        x[np.arange(len(xs)), fingers] = xs
+        sa = StyleArrays(jnp.asarray(mask), jnp.asarray(np.repeat(sticks[:, None], n, 1), jnp.int32))
+        res = np.asarray(self.solve_batch(jnp.asarray(x), sa).residual)[np.arange(len(xs)), fingers]
+        res = res.reshape(n, 2, X_GRID)
+        return grid[np.argmin(res, axis=-1)]
+
+    def style_arrays(self, style: Style) -> StyleArrays:
+        if style.n_fingers != len(self.fingers):
+            raise ConfigError(f"style ({style}) has {style.n_fingers} entries; the {self.info.hand.name} hand has "
+                              f"{len(self.fingers)} fingers")
+        c = np.asarray(style.contacts)
+        return StyleArrays(jnp.asarray(c > 0, jnp.float32), jnp.asarray(np.maximum(c - 1, 0), jnp.int32))
+
+    def default_x(self, style: Style) -> np.ndarray:
+        """(N,) default contact positions for a style (entries of non-touching fingers unused)."""
+        c = np.asarray(style.contacts)
+        return self.x_default[np.arange(len(c)), np.maximum(c - 1, 0)]
+
+    def check_x(self, style: Style, x: np.ndarray) -> np.ndarray:
+        """Validate a candidate x (N,) or (B, N); errors name the bad value and the range."""
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1] != len(self.fingers):
+            raise ConfigError(f"x has {x.shape[-1]} entries per candidate; the hand has {len(self.fingers)} fingers "
+                              "(one entry per finger, ignored where the style has 0)")
+        touching = np.asarray(style.contacts) > 0
+        vals = x[..., touching]
+        if not np.all(np.isfinite(vals)):
+            raise ConfigError(f"x contains NaN or inf for a touching finger: {vals.tolist()}")
+        lo, hi = X_RANGE
+        bad = vals[(vals < lo) | (vals > hi)]
+        if bad.size:
+            raise ConfigError(f"x={float(bad.flat[0])!r} m is out of range; allowed: [{lo}, {hi}] m from the stick's rear end")
+        return x
+
+    # --------------------------------------------------------------- pure functions
+    def contact_points(self, x: jax.Array, theta: jax.Array, sa: StyleArrays) -> jax.Array:
+        """(N, 3) target contact points p_i(x, θ) on the stick surfaces, palm frame."""
+        rear = jnp.asarray(self.layout.rear)[sa.stick]
+        axis = jnp.asarray(self.layout.axis)[sa.stick]
+        e1 = jnp.asarray(self.normals)[jnp.arange(len(self.fingers)), sa.stick]
+        e2 = jnp.cross(axis, e1)
+        n = jnp.cos(theta)[:, None] * e1 + jnp.sin(theta)[:, None] * e2
+        return rear + x[:, None] * axis + self.layout.radius * n
+
+    def _terms(self, q: jax.Array, x: jax.Array, theta: jax.Array, sa: StyleArrays):
+        a, b = self.kin.capsule_segments(q)
+        r = jnp.asarray(self.kin.cap_radius)
+        s_rear = jnp.asarray(self.layout.rear)
+        s_tip = s_rear + self.layout.length * jnp.asarray(self.layout.axis)
+        # clearance of every hand capsule to each stick: (ncap, 2)
+        clear = jax.vmap(lambda s0, s1: capsule_distance(a, b, r, s0[None], s1[None], self.layout.radius),
+                         out_axes=1)(s_rear, s_tip)
+        tip = jnp.asarray(self.tip_index)
+        p = self.contact_points(x, theta, sa)
+        c = closest_on_segment(p, a[tip], b[tip])
+        v = p - c
+        f = c + r[tip][:, None] * v / (jnp.linalg.norm(v, axis=-1, keepdims=True) + 1e-9)
+        residual = jnp.linalg.norm(f - p, axis=-1) * sa.mask
+        own = jnp.take_along_axis(clear[tip], sa.stick[:, None], axis=1)[:, 0]
+        return clear, residual, own
+
+    def loss(self, q: jax.Array, theta: jax.Array, x: jax.Array, sa: StyleArrays) -> jax.Array:
+        clear, residual, _ = self._terms(q, x, theta, sa)
+        tip = jnp.asarray(self.tip_index)
+        z0 = jnp.full(clear.shape, IK_Z0)
+        free_tip = (1.0 - sa.mask)[:, None] * jnp.ones((1, 2))
+        z0 = z0.at[tip].set(IK_Z0 + (CLEAR_Z0 - IK_Z0) * free_tip)
+        barrier = jnp.sum(jax.vmap(jax.vmap(clog))(clear, z0))
+        reg = REG_WEIGHT * jnp.sum((q - jnp.asarray(self.q_tpose)) ** 2)
+        side = SIDE_WEIGHT * jnp.sum(sa.mask * (1.0 - jnp.cos(theta)))
+        return RESIDUAL_WEIGHT * jnp.sum(residual ** 2) + barrier + reg + side
+
+    def _q_of_u(self, u: jax.Array) -> jax.Array:
+        lo, hi = jnp.asarray(self.kin.lower), jnp.asarray(self.kin.upper)
+        return 0.5 * (lo + hi) + 0.5 * (hi - lo) * jnp.tanh(u)
+
+    def _u_of_q(self, q: np.ndarray) -> np.ndarray:
+        lo, hi = self.kin.lower, self.kin.upper
+        z = np.clip((2 * q - lo - hi) / (hi - lo), -0.999, 0.999)
+        return np.arctanh(z)
+
+    def solve(self, x: jax.Array, sa: StyleArrays) -> IKResult:
+        """IK for one candidate x (N,). Pure and jittable; vmap over x (and over styles)."""
+        x = x.astype(jnp.float32)
+
+        n = len(self.fingers)
+
+        def objective(v):
+            return self.loss(self._q_of_u(v[:-n]), v[-n:], x, sa)
+
+        opt = optax.lbfgs()
+        value_and_grad = optax.value_and_grad_from_state(objective)
+        u0 = jnp.concatenate([jnp.asarray(self._u_of_q(self.q_tpose), jnp.float32), jnp.zeros(n)])
+
+        def step(carry, _):
+            u, state = carry
+            value, grad = value_and_grad(u, state=state)
+            updates, state = opt.update(grad, state, u, value=value, grad=grad, value_fn=objective)
+            return (optax.apply_updates(u, updates), state), None
+
+        (u, _), _ = jax.lax.scan(step, (u0, opt.init(u0)), None, length=self.iterations)
+        q, theta = self._q_of_u(u[:-n]), u[-n:]
+        clear, residual, own = self._terms(q, x, theta, sa)
+        tip = jnp.asarray(self.tip_index)
+        return IKResult(
+            q=q,
+            residual=residual,
+            penetration=jnp.maximum(-own, 0.0) * sa.mask,
+            clearance=jnp.min(clear[tip], axis=1),
+            loss=self.loss(q, theta, x, sa),
+            theta=theta * sa.mask,
+        )
+
+    @functools.cached_property
+    def solve_batch(self):
+        """jit(vmap(solve)) over (x (B, N), StyleArrays with (B, N) leaves): one compile per hand."""
+        return jax.jit(jax.vmap(self.solve))
