@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render bench bench-sim clean
+.PHONY: install demo test models render styles pose poses bench bench-sim bench-ik clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -26,10 +26,23 @@ models: $(STAMP)
 render: $(STAMP)
 	$(BIN)/mjx-chop render
 
+styles: $(STAMP)
+	$(BIN)/mjx-chop styles
+
+STYLE ?= standard
+pose: $(STAMP)
+	$(BIN)/mjx-chop pose $(STYLE)
+
+poses: $(STAMP)
+	$(BIN)/mjx-chop poses
+
+bench-ik: $(STAMP)
+	$(BIN)/mjx-chop bench-ik
+
 bench-sim: $(STAMP)
 	$(BIN)/mjx-chop bench-sim
 
-bench: bench-sim
+bench: bench-sim bench-ik
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -154,6 +154,101 @@ def cmd_styles(args: argparse.Namespace) -> int:
     return 0
 
 
+def _grip_ik(hand: str):
+    import mjx_chop
+    from mjx_chop.grip.ik import GripIK
+    from mjx_chop.scene import SceneConfig, build, reduced_config
+
+    mjx_chop.enable_compilation_cache()
+    SceneConfig(morphology=hand).validate()
+    m_red, info = build(reduced_config(morphology=hand))
+    m_full, _ = build(SceneConfig(morphology=hand))
+    return GripIK(m_red, info), m_red, m_full
+
+
+def _parse_x(text: str | None, style, ik) -> "np.ndarray":
+    import numpy as np
+
+    x = ik.default_x(style).copy()
+    if text is None:
+        return x
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"--x {text!r} is not a comma list of numbers (m from the stick's rear end)") from None
+    touching = list(style.touching)
+    if len(values) == len(touching):
+        x[touching] = values
+    elif len(values) == len(x):
+        x = np.asarray(values)
+    else:
+        raise ConfigError(f"--x has {len(values)} values; style ({style}) needs {len(touching)} (one per touching "
+                          f"finger) or {len(x)} (one per finger)")
+    return ik.check_x(style, x)
+
+
+def cmd_pose(args: argparse.Namespace) -> int:
+    from mjx_chop.grip import pose as P
+    from mjx_chop.grip.styles import parse_style
+    from mjx_chop.scene.hand import hand_geometry
+    from mjx_chop.sim.render import save_png
+
+    style = parse_style(args.style, len(hand_geometry(args.hand).finger_names))
+    ik, m_red, m_full = _grip_ik(args.hand)
+    x = _parse_x(args.x, style, ik)
+    result = P.solve_styles(ik, [style], x[None])
+    record = P.pose_record(ik, style, x, result, 0)
+    q = [record["q_rad"][j] for j in ik.kin.joint_names]
+    drift = P.hold_drift(m_red, P.scene_qpos(m_red, ik, q), args.hold)
+    record["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
+    stem = os.path.join(args.out_dir, f"pose_{args.hand}_{style.key}")
+    P.write_json(record, stem + ".json")
+    save_png(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), label=f"{style} {style.name}"), stem + ".png")
+    res = ", ".join(f"{f} {1000 * v:.2f}" for f, v in record["residual_m"].items())
+    pen = ", ".join(f"{f} {1000 * v:.2f}" for f, v in record["penetration_m"].items())
+    print(f"style {style} {style.name or ''}: reached={record['reached']} residual mm: {res}; penetration mm: {pen}")
+    print(f"hold check {args.hold} s: tip drift {1000 * drift[0]:.1f} / {1000 * drift[1]:.1f} mm")
+    print(f"wrote {stem}.json and {stem}.png")
+    return 0
+
+
+def cmd_poses(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from mjx_chop.grip import pose as P
+    from mjx_chop.grip.styles import enumerate_styles
+    from mjx_chop.sim.render import save_png
+
+    ik, m_red, m_full = _grip_ik(args.hand)
+    styles = enumerate_styles(len(ik.fingers))
+    x = np.stack([ik.default_x(s) for s in styles])
+    result = P.solve_styles(ik, styles, x)
+    images, records = [], []
+    print(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'min free clear mm':>17} {'drift mm s1 s2':>16}")
+    for i, s in enumerate(styles):
+        rec = P.pose_record(ik, s, x[i], result, i)
+        q = [rec["q_rad"][j] for j in ik.kin.joint_names]
+        drift = P.hold_drift(m_red, P.scene_qpos(m_red, ik, q), args.hold)
+        rec["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
+        records.append(rec)
+        free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]
+        print(f"{str(s):<11} {s.name or '-':<16} {1000 * max(rec['residual_m'].values()):>12.2f} "
+              f"{1000 * max(rec['penetration_m'].values()):>10.2f} "
+              f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}")
+        images.append(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
+    out = save_png(P.contact_sheet(images, columns=3), args.out)
+    P.write_json({"hand": args.hand, "poses": records}, os.path.splitext(out)[0] + ".json")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_bench_ik(args: argparse.Namespace) -> int:
+    from mjx_chop.bench import ik as bench_ik
+
+    bench_ik.run(args.hand, args.candidates, args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -166,6 +261,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--hand", default="standard", help="morphology: standard, long, large, trifinger")
     s.add_argument("--json", action="store_true")
     s.set_defaults(fn=cmd_styles)
+    s = sub.add_parser("pose", help="grip-pose IK for one style: JSON + PNG + a hold check")
+    s.add_argument("style", help="'1,1,1,2,0', '11120' or a name (standard, forsaken-pinky, ...)")
+    s.add_argument("--x", default=None, help="contact positions, m from the stick's rear end, one per touching finger")
+    s.add_argument("--hand", default="standard")
+    s.add_argument("--hold", type=float, default=2.0, help="seconds of the physical hold check")
+    s.add_argument("--out-dir", default=os.path.join("runs", "poses"))
+    s.set_defaults(fn=cmd_pose)
+    s = sub.add_parser("poses", help="IK for every style at default x: contact sheet PNG + JSON + hold drift")
+    s.add_argument("--hand", default="standard")
+    s.add_argument("--hold", type=float, default=2.0)
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "poses_standard.png"))
+    s.set_defaults(fn=cmd_poses)
+    s = sub.add_parser("bench-ik", help="IK for all styles × candidates in one call vs one at a time")
+    s.add_argument("--hand", default="standard")
+    s.add_argument("--candidates", type=int, default=16)
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_ik.json"))
+    s.set_defaults(fn=cmd_bench_ik)
     s = sub.add_parser("render", help="render the grip keyframe to a PNG")
     s.add_argument("--morphology", default="standard")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_standard.png"))

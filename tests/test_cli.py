@@ -25,6 +25,12 @@ def test_models_json(capsys) -> None:
         (["models", "--morphology", "octopus"], "unknown morphology 'octopus'"),
         (["bench-sim", "--impl", "cuda"], "unknown impl 'cuda'; allowed: jax, warp, c"),
         (["demo", "--batch", "0"], "--batch=0"),
+        (["pose", "1,2,1,0,0"], "style (1,2,1,0,0) is pruned: fingers cross"),
+        (["pose", "1,1,1,2"], "has 4 entries; this hand has 5 fingers"),
+        (["pose", "standard", "--x", "0.05,0.06"], "--x has 2 values; style (1,1,1,2,0) needs 4"),
+        (["pose", "standard", "--x", "0.05,0.06,0.07,0.5"], "x=0.5 m is out of range"),
+        (["pose", "standard", "--x", "a,b"], "is not a comma list of numbers"),
+        (["styles", "--hand", "octopus"], "unknown morphology 'octopus'"),
     ],
 )
 def test_bad_input_exits_2(argv, message) -> None:

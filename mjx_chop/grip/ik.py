@@ -37,7 +37,6 @@ from mjx_chop.scene.builder import SceneInfo
 IK_Z0 = 0.001  # m, barrier width of the paper's clog(δ, 0.001)
 CLEAR_Z0 = 0.007  # m, barrier width for fingertips that must stay off the sticks
 X_RANGE = (0.02, 0.13)  # m from the rear end: the stick's rear half, where fingers hold it
-X_GRID = 12  # candidate positions per finger and stick when choosing the default x
 PENETRATION_WEIGHT = 1e7  # quadratic continuation of the barrier below z = 0 (from a penetrating start)
 RESIDUAL_WEIGHT = 1e6  # per m²: 1 mm of residual costs 1
 REG_WEIGHT = 1e-4  # pull towards the T-pose, per rad²
@@ -177,23 +176,12 @@ class GripIK:
 
     @functools.cached_property
     def x_default(self) -> np.ndarray:
-        """(N, 2) default x of each finger on each stick: the reachable contact position.
-
-        For every finger and stick, ``X_GRID`` candidate positions are solved with that finger
-        alone touching (one batched call of the IK); the x with the smallest residual wins, so
-        default targets are ones the finger can reach. Computed once, on first use.
-        """
-        n = len(self.fingers)
-        grid = np.linspace(*X_RANGE, X_GRID)
-        fingers, sticks, xs = np.meshgrid(np.arange(n), np.arange(2), grid, indexing="ij")
-        fingers, sticks, xs = fingers.ravel(), sticks.ravel(), xs.ravel()
-        mask = np.eye(n, dtype=np.float32)[fingers]
-        x = np.zeros((len(xs), n), np.float32)
-        x[np.arange(len(xs)), fingers] = xs
-        sa = StyleArrays(jnp.asarray(mask), jnp.asarray(np.repeat(sticks[:, None], n, 1), jnp.int32))
-        res = np.asarray(self.solve_batch(jnp.asarray(x), sa).residual)[np.arange(len(xs)), fingers]
-        res = res.reshape(n, 2, X_GRID)
-        return grid[np.argmin(res, axis=-1)]
+        """(N, 2) default x of each finger on each stick: where the T-pose fingertip centre
+        projects onto the stick axis, clipped to ``X_RANGE``."""
+        a, b = self.kin.capsule_segments(jnp.asarray(self.q_tpose))
+        tips = np.asarray(0.5 * (a + b))[self.tip_index]
+        x = np.einsum("nkj,kj->nk", tips[:, None, :] - self.layout.rear[None], self.layout.axis)
+        return np.clip(x, *X_RANGE)
 
     def style_arrays(self, style: Style) -> StyleArrays:
         if style.n_fingers != len(self.fingers):

@@ -1,0 +1,149 @@
+"""Grip poses as records and pictures: IK results → full-scene qpos, JSON, rendered PNGs."""
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_chop.grip.ik import REACHED, GripIK, IKResult
+from mjx_chop.grip.styles import Style
+from mjx_chop.scene.builder import STICK_NAMES, quat_from_x_axis
+from mjx_chop.scene.keyframe import ARM_KEYFRAME
+
+
+def solve_styles(ik: GripIK, styles: list[Style], x: np.ndarray | None = None) -> IKResult:
+    """Solve one candidate per style in a single batched call (x: (S, N) or None for defaults)."""
+    if x is None:
+        x = np.stack([ik.default_x(s) for s in styles])
+    x = np.stack([ik.check_x(s, xi) for s, xi in zip(styles, x)])
+    sa = jax.tree.map(lambda *a: jnp.stack(a), *[ik.style_arrays(s) for s in styles])
+    return ik.solve_batch(jnp.asarray(x, jnp.float32), sa)
+
+
+def scene_qpos(m: mujoco.MjModel, ik: GripIK, q_hand: np.ndarray) -> np.ndarray:
+    """qpos of ``m`` with the arm at the keyframe, the hand at ``q_hand`` and both sticks at the
+    IK's stick layout relative to the palm (objects stay where the model puts them)."""
+    d = mujoco.MjData(m)
+    mujoco.mj_resetData(m, d)
+    for name, angle in zip(ik.info.arm_joints, ARM_KEYFRAME):
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0:
+            d.joint(name).qpos = angle
+    for name, angle in zip(ik.kin.joint_names, q_hand):
+        d.joint(name).qpos = angle
+    mujoco.mj_kinematics(m, d)
+    palm = d.body("palm")
+    rot = palm.xmat.reshape(3, 3)
+    for k, stick in enumerate(STICK_NAMES):
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, palm.xquat.copy(), quat_from_x_axis(ik.layout.axis[k], np.array([0.0, 0.0, 1.0])))
+        d.joint(f"{stick}_free").qpos = np.r_[palm.xpos + rot @ ik.layout.centre(k), quat]
+    return d.qpos.copy()
+
+
+def pose_record(ik: GripIK, style: Style, x: np.ndarray, result: IKResult, index: int | None = None) -> dict:
+    """JSON-ready record of one IK solution (``index`` selects it from a batched result)."""
+    r = jax.tree.map(lambda a: np.asarray(a if index is None else a[index]), result)
+    touching = list(style.touching)
+    return {
+        "style": str(style),
+        "name": style.name,
+        "hand": ik.info.hand.name,
+        "x_m": {ik.fingers[i]: float(x[i]) for i in touching},
+        "q_rad": {j: float(v) for j, v in zip(ik.kin.joint_names, r.q)},
+        "residual_m": {ik.fingers[i]: float(r.residual[i]) for i in touching},
+        "penetration_m": {ik.fingers[i]: float(r.penetration[i]) for i in touching},
+        "clearance_m": {f: float(c) for f, c in zip(ik.fingers, r.clearance)},
+        "contact_angle_rad": {ik.fingers[i]: float(r.theta[i]) for i in touching},
+        "reached": bool(np.all(r.residual[touching] < REACHED)),
+        "loss": float(r.loss),
+        "stick_layout_palm": {
+            "rear_m": ik.layout.rear.tolist(),
+            "axis": ik.layout.axis.tolist(),
+        },
+    }
+
+
+def write_json(record: dict, path: str) -> str:
+    """Atomic JSON write (tmp file + rename)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(record, f, indent=2)
+    os.replace(tmp, path)
+    return path
+
+
+def render_pose(m: mujoco.MjModel, qpos: np.ndarray, width: int = 360, height: int = 360,
+                label: str | None = None) -> np.ndarray:
+    """Two close views of the hand holding the sticks side by side, (h, 2w, 3) uint8."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    palm = d.body("palm")
+    rot = palm.xmat.reshape(3, 3)
+    focus = palm.xpos + rot @ np.array([0.09, 0.0, -0.03])
+    tiles = []
+    with mujoco.Renderer(m, height, width) as r:
+        for view in (np.array([0.3, 0.2, -1.0]), np.array([0.2, 1.0, -0.3])):  # palmar, radial (palm frame)
+            v = rot @ (view / np.linalg.norm(view))
+            cam = mujoco.MjvCamera()
+            cam.lookat[:] = focus
+            cam.distance = 0.32
+            cam.azimuth = float(np.degrees(np.arctan2(-v[1], -v[0])))
+            cam.elevation = float(np.degrees(np.arcsin(np.clip(-v[2], -1, 1))))
+            r.update_scene(d, cam)
+            tiles.append(r.render())
+    image = np.concatenate(tiles, axis=1)
+    if label:
+        image = _stamp(image, label)
+    return image
+
+
+def _stamp(image: np.ndarray, text: str) -> np.ndarray:
+    """Write ``text`` in the top-left corner (matplotlib's Agg canvas, no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h, w = image.shape[:2]
+    fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
+    fig.figimage(image, 0, 0)
+    fig.text(0.01, 0.97, text, color="white", fontsize=11, va="top", family="monospace",
+             bbox={"facecolor": "black", "alpha": 0.5, "pad": 2})
+    fig.canvas.draw()
+    out = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return out
+
+
+def contact_sheet(images: list[np.ndarray], columns: int = 3) -> np.ndarray:
+    """Tile equally sized images row-major, padding the last row with black."""
+    h, w, c = images[0].shape
+    rows = -(-len(images) // columns)
+    sheet = np.zeros((rows * h, columns * w, c), np.uint8)
+    for i, im in enumerate(images):
+        r, k = divmod(i, columns)
+        sheet[r * h:(r + 1) * h, k * w:(k + 1) * w] = im
+    return sheet
+
+
+def hold_drift(m: mujoco.MjModel, qpos: np.ndarray, seconds: float = 2.0) -> np.ndarray:
+    """Physical check in native MuJoCo: PD targets = the pose's joint angles, sticks free.
+
+    Returns the (2,) displacement (m) of the stick tips after ``seconds``.
+    """
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    for i in range(m.nu):
+        d.ctrl[i] = qpos[m.jnt_qposadr[m.actuator_trnid[i, 0]]]
+    mujoco.mj_forward(m, d)
+    tips0 = np.array([d.site(f"{s}_tip").xpos.copy() for s in STICK_NAMES])
+    steps = int(round(seconds / m.opt.timestep))
+    for _ in range(steps):
+        mujoco.mj_step(m, d)
+    return np.linalg.norm(np.array([d.site(f"{s}_tip").xpos for s in STICK_NAMES]) - tips0, axis=1)

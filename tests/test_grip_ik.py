@@ -1,0 +1,135 @@
+"""Grip-pose IK: geometry against MuJoCo, the 17 styles' poses, no recompiles, refusals."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from mjx_chop.errors import ConfigError
+from mjx_chop.grip.geometry import capsule_distance
+from mjx_chop.grip.ik import GripIK
+from mjx_chop.grip.pose import solve_styles
+from mjx_chop.grip.styles import enumerate_styles, parse_style
+from mjx_chop.scene import build, reduced_config
+
+DIST_ATOL = 1e-5  # m, float32 capsule distance vs mj_geomDistance
+FK_ATOL = 1e-5  # m, capsule end points vs mj_forward
+RESIDUAL_MAX = 0.001  # m, reachable targets
+PENETRATION_MAX = 0.0005  # m
+FREE_CLEARANCE_MIN = 0.005  # m, fingers whose style entry is 0
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build(reduced_config())
+
+
+@pytest.fixture(scope="module")
+def ik(scene):
+    m, info = scene
+    return GripIK(m, info)
+
+
+@pytest.fixture(scope="module")
+def all_styles(ik):
+    styles = enumerate_styles(5)
+    return styles, solve_styles(ik, styles)
+
+
+def test_capsule_distance_matches_mujoco() -> None:
+    xml = """<mujoco><worldbody>
+      <body name="a"><freejoint/><geom name="ga" type="capsule" size="0.008 0.012"/></body>
+      <body name="b"><freejoint/><geom name="gb" type="capsule" size="0.004 0.13"/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    ours, theirs = [], []
+    for _ in range(200):
+        for j in range(2):
+            q = rng.normal(size=4)
+            d.qpos[7 * j:7 * j + 7] = np.r_[rng.uniform(-0.04, 0.04, 3), q / np.linalg.norm(q)]
+        mujoco.mj_kinematics(m, d)
+        seg = []
+        for g in (0, 1):
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            seg.append((d.geom_xpos[g] - m.geom_size[g, 1] * axis, d.geom_xpos[g] + m.geom_size[g, 1] * axis))
+        ours.append(float(capsule_distance(*map(jnp.asarray, seg[0]), m.geom_size[0, 0],
+                                           *map(jnp.asarray, seg[1]), m.geom_size[1, 0])))
+        theirs.append(mujoco.mj_geomDistance(m, d, 0, 1, 1.0, None))
+    np.testing.assert_allclose(ours, theirs, atol=DIST_ATOL)
+    assert min(theirs) < 0 < max(theirs)  # both penetrating and separated pairs were tested
+
+
+def test_forward_kinematics_matches_mj_forward(scene, ik) -> None:
+    m, info = scene
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(1)
+    palm = m.body("palm").id
+    fk = jax.jit(ik.kin.capsule_segments)
+    for _ in range(5):
+        q = rng.uniform(ik.kin.lower, ik.kin.upper)
+        for name, v in zip(ik.kin.joint_names, q):
+            d.joint(name).qpos = v
+        mujoco.mj_kinematics(m, d)
+        a, b = (np.asarray(v) for v in fk(jnp.asarray(q, jnp.float32)))
+        rot, pos = d.xmat[palm].reshape(3, 3), d.xpos[palm]
+        for k, g in enumerate(ik.kin.capsules):
+            gid = m.geom(g).id
+            axis = d.geom_xmat[gid].reshape(3, 3)[:, 2]
+            end_a = rot.T @ (d.geom_xpos[gid] - m.geom_size[gid, 1] * axis - pos)
+            end_b = rot.T @ (d.geom_xpos[gid] + m.geom_size[gid, 1] * axis - pos)
+            np.testing.assert_allclose(a[k], end_a, atol=FK_ATOL, err_msg=g)
+            np.testing.assert_allclose(b[k], end_b, atol=FK_ATOL, err_msg=g)
+
+
+def test_seventeen_styles_reach_their_contacts(ik, all_styles) -> None:
+    styles, r = all_styles
+    residual, pen, clear = (np.asarray(v) for v in (r.residual, r.penetration, r.clearance))
+    q = np.asarray(r.q)
+    unreached = []
+    for i, s in enumerate(styles):
+        touching = np.asarray(s.contacts) > 0
+        print(f"{s}: residual mm {np.round(1000 * residual[i][touching], 2)}, "
+              f"penetration mm {np.round(1000 * pen[i][touching], 2)}, "
+              f"free clearance mm {np.round(1000 * clear[i][~touching], 1)}")
+        if residual[i][touching].max() >= RESIDUAL_MAX:
+            unreached.append(str(s))
+        assert pen[i].max() < PENETRATION_MAX, s
+        assert np.all(clear[i][~touching] > FREE_CLEARANCE_MIN), s
+        assert np.all(q[i] >= ik.kin.lower - 1e-6) and np.all(q[i] <= ik.kin.upper + 1e-6)
+    # (1,0,0,1,2): the ring finger must reach over the lower stick to the upper one; its
+    # default target stays 1.5 mm away. Every other style reaches all its targets.
+    assert unreached == ["1,0,0,1,2"]
+
+
+def test_one_compile_serves_every_style(ik, all_styles) -> None:
+    styles, first = all_styles
+    assert ik.solve_batch._cache_size() == 1
+    shuffled = styles[::-1]
+    x = np.stack([ik.default_x(s) for s in shuffled]) - 0.002
+    second = solve_styles(ik, shuffled, x)
+    jax.block_until_ready(second)
+    assert ik.solve_batch._cache_size() == 1  # new styles and x: no recompilation
+    again = solve_styles(ik, styles)
+    np.testing.assert_array_equal(np.asarray(again.q), np.asarray(first.q))  # same input, same pose
+
+
+def test_bad_x_and_style_are_refused(ik) -> None:
+    style = parse_style("standard")
+    x = ik.default_x(style)
+    with pytest.raises(ConfigError, match="x has 4 entries per candidate; the hand has 5 fingers"):
+        ik.check_x(style, x[:4])
+    bad = x.copy()
+    bad[1] = np.nan
+    with pytest.raises(ConfigError, match="NaN"):
+        ik.check_x(style, bad)
+    bad[1] = 0.2
+    with pytest.raises(ConfigError, match=r"x=0.2 m is out of range; allowed: \[0.02, 0.13\] m"):
+        ik.check_x(style, bad)
+    bad[1], bad[4] = x[1], np.nan  # the little finger does not touch in this style: ignored
+    ik.check_x(style, bad)
+    with pytest.raises(ConfigError, match="the standard hand has 5 fingers"):
+        ik.style_arrays(parse_style("1,1,2", 3))
