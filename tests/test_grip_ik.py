@@ -100,9 +100,7 @@ def test_seventeen_styles_reach_their_contacts(ik, all_styles) -> None:
         assert pen[i].max() < PENETRATION_MAX, s
         assert np.all(clear[i][~touching] > FREE_CLEARANCE_MIN), s
         assert np.all(q[i] >= ik.kin.lower - 1e-6) and np.all(q[i] <= ik.kin.upper + 1e-6)
-    # (1,0,0,1,2): the ring finger must reach over the lower stick to the upper one; its
-    # default target stays 1.5 mm away. Every other style reaches all its targets.
-    assert unreached == ["1,0,0,1,2"]
+    assert unreached == []
 
 
 def test_one_compile_serves_every_style(ik, all_styles) -> None:

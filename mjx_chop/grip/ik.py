@@ -143,8 +143,10 @@ jax.tree_util.register_dataclass(IKResult, data_fields=["q", "residual", "penetr
 class GripIK:
     """Host-side holder of the static problem (hand tree, stick layout, index tables)."""
 
-    def __init__(self, m: mujoco.MjModel, info: SceneInfo, layout: StickLayout | None = None, iterations: int = 300):
+    def __init__(self, m: mujoco.MjModel, info: SceneInfo, layout: StickLayout | None = None, iterations: int = 300,
+                 linesearch_steps: int = 8):
         self.info = info
+        self.linesearch_steps = linesearch_steps
         self.kin = HandKinematics.from_model(m, info)
         self.layout = layout or default_stick_layout(info)
         self.iterations = iterations
@@ -267,7 +269,9 @@ class GripIK:
         def objective(v):
             return self.loss(self._q_of_u(v[:-n]), v[-n:], x, sa)
 
-        opt = optax.lbfgs()
+        # Capping the zoom line search bounds the work per iteration; under vmap every lane
+        # waits for the slowest one, so an uncapped search makes batches slow.
+        opt = optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=self.linesearch_steps))
         value_and_grad = optax.value_and_grad_from_state(objective)
         u0 = jnp.concatenate([jnp.asarray(self._u_of_q(self.q_tpose), jnp.float32), jnp.zeros(n)])
 
