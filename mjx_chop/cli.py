@@ -166,7 +166,7 @@ def _grip_ik(hand: str):
     return GripIK(m_red, info), m_red, m_full
 
 
-def _parse_x(text: str | None, style, ik) -> "np.ndarray":
+def _parse_x(text: str | None, style, ik):
     import numpy as np
 
     x = ik.default_x(style).copy()

@@ -112,7 +112,7 @@ def run(impls: Sequence[str] = ("c", "jax"), batches: dict[str, Sequence[int]] |
         native[f"{nthread}_thread"] = native_rollout_rate(m, key.qpos, key.ctrl, nthread)
     best_native = max(native.values())
     result["native_physics_steps_per_s"] = native
-    log(f"native mujoco.rollout: " + ", ".join(f"{k}: {v:,.0f} physics steps/s" for k, v in native.items()))
+    log("native mujoco.rollout: " + ", ".join(f"{k}: {v:,.0f} physics steps/s" for k, v in native.items()))
     log(f"{'impl':>5} {'batch':>6} {'env steps/s':>12} {'phys steps/s':>13} {'compile s':>10}")
     for impl in impls:
         env = env0 if impl == "c" else ChopsticksEnv(EnvConfig(scene=scene, impl=impl))
