@@ -242,6 +242,27 @@ def cmd_poses(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_keyframes(args: argparse.Namespace) -> int:
+    """Solve the grip IK for the keyframe style and ship it as scene/data/grip_<hand>.json."""
+    from mjx_chop.grip import pose as P
+    from mjx_chop.grip.styles import parse_style
+    from mjx_chop.scene.keyframe import grip_data_path
+
+    ik, _, _ = _grip_ik(args.hand)
+    style = parse_style(args.style, len(ik.fingers))
+    x = ik.default_x(style)
+    record = P.pose_record(ik, style, x, P.solve_styles(ik, [style], x[None]), 0)
+    if not record["reached"]:
+        raise ConfigError(f"the IK does not reach style ({style}) on the {args.hand} hand at default x "
+                          f"(residual mm: {', '.join(f'{f} {1e3 * v:.1f}' for f, v in record['residual_m'].items())}); "
+                          "no grip file written")
+    keep = {k: record[k] for k in ("style", "name", "hand", "x_m", "q_rad", "residual_m", "penetration_m")}
+    path = P.write_json({**keep, "generated_by": f"mjx-chop keyframes --hand {args.hand} --style {args.style}"},
+                        grip_data_path(args.hand))
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_bench_ik(args: argparse.Namespace) -> int:
     from mjx_chop.bench import ik as bench_ik
 
@@ -273,6 +294,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--hold", type=float, default=2.0)
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "poses_standard.png"))
     s.set_defaults(fn=cmd_poses)
+    s = sub.add_parser("keyframes", help="ship the grip IK pose that the scene keyframe starts from")
+    s.add_argument("--hand", default="standard")
+    s.add_argument("--style", default="standard")
+    s.set_defaults(fn=cmd_keyframes)
     s = sub.add_parser("bench-ik", help="IK for all styles × candidates in one call vs one at a time")
     s.add_argument("--hand", default="standard")
     s.add_argument("--candidates", type=int, default=16)

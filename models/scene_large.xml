@@ -149,42 +149,42 @@
   </worldbody>
 
   <contact>
-    <pair geom1="web" geom2="stick1_capsule" name="web__stick1_capsule" condim="4"/>
-    <pair geom1="web" geom2="stick2_capsule" name="web__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_proximal_capsule" geom2="stick1_capsule" name="ring_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_proximal_capsule" geom2="stick2_capsule" name="ring_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_middle_capsule" geom2="stick1_capsule" name="ring_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_middle_capsule" geom2="stick2_capsule" name="ring_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_distal_capsule" geom2="stick1_capsule" name="ring_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_distal_capsule" geom2="stick2_capsule" name="ring_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_proximal_capsule" geom2="stick1_capsule" name="little_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_proximal_capsule" geom2="stick2_capsule" name="little_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_middle_capsule" geom2="stick1_capsule" name="little_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_middle_capsule" geom2="stick2_capsule" name="little_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_distal_capsule" geom2="stick1_capsule" name="little_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_distal_capsule" geom2="stick2_capsule" name="little_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4"/>
-    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4"/>
-    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4"/>
-    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4"/>
+    <pair geom1="web" geom2="stick1_capsule" name="web__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="web" geom2="stick2_capsule" name="web__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_proximal_capsule" geom2="stick1_capsule" name="ring_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_proximal_capsule" geom2="stick2_capsule" name="ring_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_middle_capsule" geom2="stick1_capsule" name="ring_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_middle_capsule" geom2="stick2_capsule" name="ring_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_distal_capsule" geom2="stick1_capsule" name="ring_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_distal_capsule" geom2="stick2_capsule" name="ring_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_proximal_capsule" geom2="stick1_capsule" name="little_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_proximal_capsule" geom2="stick2_capsule" name="little_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_middle_capsule" geom2="stick1_capsule" name="little_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_middle_capsule" geom2="stick2_capsule" name="little_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_distal_capsule" geom2="stick1_capsule" name="little_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_distal_capsule" geom2="stick2_capsule" name="little_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4" solimp="0.95 0.99"/>
   </contact>
 
   <actuator>
@@ -195,36 +195,36 @@
     <general name="wrist_roll" joint="wrist_roll" ctrlrange="-1 2.6" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_pitch" joint="wrist_pitch" ctrlrange="-1.2 1.2" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_yaw" joint="wrist_yaw" ctrlrange="-0.8 0.8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
-    <general name="thumb_cmc_flex" joint="thumb_cmc_flex" ctrlrange="-0.6 1.2" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_cmc_abd" joint="thumb_cmc_abd" ctrlrange="-0.6 0.9" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_cmc_roll" joint="thumb_cmc_roll" ctrlrange="-0.9 0.9" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.3 1.1" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.4 0.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_ip" joint="thumb_ip" ctrlrange="-0.3 1.5" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_palm_flex" joint="index_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_palm_abd" joint="index_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_palm_flex" joint="middle_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_palm_abd" joint="middle_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_palm_flex" joint="ring_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_palm_abd" joint="ring_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_mcp_flex" joint="ring_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_mcp_abd" joint="ring_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_pip" joint="ring_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_dip" joint="ring_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_palm_flex" joint="little_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_palm_abd" joint="little_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_mcp_flex" joint="little_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_mcp_abd" joint="little_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_pip" joint="little_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_dip" joint="little_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
+    <general name="thumb_cmc_flex" joint="thumb_cmc_flex" ctrlrange="-0.6 1.2" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_cmc_abd" joint="thumb_cmc_abd" ctrlrange="-0.6 0.9" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_cmc_roll" joint="thumb_cmc_roll" ctrlrange="-0.9 0.9" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.3 1.1" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.4 0.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_ip" joint="thumb_ip" ctrlrange="-0.3 1.5" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_palm_flex" joint="index_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_palm_abd" joint="index_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_palm_flex" joint="middle_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_palm_abd" joint="middle_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_palm_flex" joint="ring_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_palm_abd" joint="ring_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_mcp_flex" joint="ring_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_mcp_abd" joint="ring_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_pip" joint="ring_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_dip" joint="ring_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_palm_flex" joint="little_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_palm_abd" joint="little_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_mcp_flex" joint="little_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_mcp_abd" joint="little_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_pip" joint="little_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_dip" joint="little_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
   </actuator>
 
   <sensor>
@@ -248,6 +248,6 @@
   </sensor>
 
   <keyframe>
-    <key name="grip" qpos="0.250566 0.567955 -0.00174832 -0.941052 1.34381 0.254851 -0.00873356 0.686805 0.202672 0.0348 0.605109 0.0586167 0.787187 0.295526 -0.123637 0.746515 -0.14292 0.951771 0.738696 0.258423 -0.123947 0.734624 -0.174863 0.945729 0.737843 0.140056 -0.123361 1.12019 -0.134052 1.33426 1.04665 0.0995132 -0.123229 0.923678 -0.0988124 1.16215 0.907521 0.066121 0.074663 0.404576 0.128199 0.801154 0.43452 0.391037 -0.0443141 0.167756 -0.000537788 0.627586 0.709819 -0.24069 -0.210619 0.12 0.02 0.00739224 1 0 0 0" ctrl="0.250633 0.558967 -0.00105369 -0.945572 1.34702 0.25272 -0.00420701 0.54861 0.118246 0.0200981 0.57612 0.0352308 0.787233 0.161262 -0.12 0.718686 -0.0717578 0.953646 0.740361 0.141864 -0.12 0.711165 -0.0899405 0.949945 0.739784 0.0415344 -0.12 1.10941 -0.0666472 1.34344 1.04881 0.0203111 -0.12 0.91454 -0.0492681 1.16687 0.909243"/>
+    <key name="grip" qpos="0.249751 0.567674 -0.00106488 -0.941061 1.34466 0.253485 -0.00943322 0.580026 0.0529441 0.00705348 0.597513 0.0117133 0.789603 0.0673354 -0.122712 0.701497 -0.0505752 0.955708 0.74168 0.0511463 -0.123203 0.695943 -0.0602152 0.954249 0.741532 0.0756118 -0.121741 1.12512 -0.0489783 1.34571 1.0486 0.0474488 -0.120767 0.924295 -0.0347624 1.1682 0.909138 -0.182137 0.138239 -0.0579412 0.0226908 0.830028 0.470646 0.298382 -0.0400593 0.0628238 0.00399512 0.0141203 0.999211 0.0371269 -0.000168171 0.12 0.02 0.007447 1 0 0 0" ctrl="0.249722 0.558623 -0.00042378 -0.945646 1.3474 0.251374 -0.00467563 0.53153 0.0239154 0.00107651 0.585716 0.00277603 0.7889 0.0308277 -0.0959373 0.692274 -0.0258999 0.955059 0.7419 0.0119296 -0.100814 0.685837 -0.0306192 0.953852 0.741842 0.0447587 -0.0837311 1.12142 -0.0257955 1.34794 1.04919 0.0236244 -0.0687907 0.921546 -0.017912 1.16933 0.909595"/>
   </keyframe>
 </mujoco>

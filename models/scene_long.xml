@@ -149,42 +149,42 @@
   </worldbody>
 
   <contact>
-    <pair geom1="web" geom2="stick1_capsule" name="web__stick1_capsule" condim="4"/>
-    <pair geom1="web" geom2="stick2_capsule" name="web__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_proximal_capsule" geom2="stick1_capsule" name="ring_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_proximal_capsule" geom2="stick2_capsule" name="ring_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_middle_capsule" geom2="stick1_capsule" name="ring_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_middle_capsule" geom2="stick2_capsule" name="ring_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_distal_capsule" geom2="stick1_capsule" name="ring_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_distal_capsule" geom2="stick2_capsule" name="ring_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_proximal_capsule" geom2="stick1_capsule" name="little_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_proximal_capsule" geom2="stick2_capsule" name="little_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_middle_capsule" geom2="stick1_capsule" name="little_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_middle_capsule" geom2="stick2_capsule" name="little_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_distal_capsule" geom2="stick1_capsule" name="little_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_distal_capsule" geom2="stick2_capsule" name="little_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4"/>
-    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4"/>
-    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4"/>
-    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4"/>
+    <pair geom1="web" geom2="stick1_capsule" name="web__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="web" geom2="stick2_capsule" name="web__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_proximal_capsule" geom2="stick1_capsule" name="ring_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_proximal_capsule" geom2="stick2_capsule" name="ring_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_middle_capsule" geom2="stick1_capsule" name="ring_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_middle_capsule" geom2="stick2_capsule" name="ring_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_distal_capsule" geom2="stick1_capsule" name="ring_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_distal_capsule" geom2="stick2_capsule" name="ring_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_proximal_capsule" geom2="stick1_capsule" name="little_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_proximal_capsule" geom2="stick2_capsule" name="little_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_middle_capsule" geom2="stick1_capsule" name="little_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_middle_capsule" geom2="stick2_capsule" name="little_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_distal_capsule" geom2="stick1_capsule" name="little_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_distal_capsule" geom2="stick2_capsule" name="little_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4" solimp="0.95 0.99"/>
   </contact>
 
   <actuator>
@@ -195,36 +195,36 @@
     <general name="wrist_roll" joint="wrist_roll" ctrlrange="-1 2.6" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_pitch" joint="wrist_pitch" ctrlrange="-1.2 1.2" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_yaw" joint="wrist_yaw" ctrlrange="-0.8 0.8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
-    <general name="thumb_cmc_flex" joint="thumb_cmc_flex" ctrlrange="-0.6 1.2" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_cmc_abd" joint="thumb_cmc_abd" ctrlrange="-0.6 0.9" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_cmc_roll" joint="thumb_cmc_roll" ctrlrange="-0.9 0.9" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.3 1.1" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.4 0.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_ip" joint="thumb_ip" ctrlrange="-0.3 1.5" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_palm_flex" joint="index_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_palm_abd" joint="index_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_palm_flex" joint="middle_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_palm_abd" joint="middle_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_palm_flex" joint="ring_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_palm_abd" joint="ring_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_mcp_flex" joint="ring_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_mcp_abd" joint="ring_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_pip" joint="ring_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_dip" joint="ring_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_palm_flex" joint="little_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_palm_abd" joint="little_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_mcp_flex" joint="little_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_mcp_abd" joint="little_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_pip" joint="little_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_dip" joint="little_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
+    <general name="thumb_cmc_flex" joint="thumb_cmc_flex" ctrlrange="-0.6 1.2" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_cmc_abd" joint="thumb_cmc_abd" ctrlrange="-0.6 0.9" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_cmc_roll" joint="thumb_cmc_roll" ctrlrange="-0.9 0.9" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.3 1.1" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.4 0.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_ip" joint="thumb_ip" ctrlrange="-0.3 1.5" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_palm_flex" joint="index_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_palm_abd" joint="index_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_palm_flex" joint="middle_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_palm_abd" joint="middle_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_palm_flex" joint="ring_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_palm_abd" joint="ring_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_mcp_flex" joint="ring_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_mcp_abd" joint="ring_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_pip" joint="ring_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_dip" joint="ring_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_palm_flex" joint="little_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_palm_abd" joint="little_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_mcp_flex" joint="little_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_mcp_abd" joint="little_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_pip" joint="little_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_dip" joint="little_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
   </actuator>
 
   <sensor>
@@ -248,6 +248,6 @@
   </sensor>
 
   <keyframe>
-    <key name="grip" qpos="0.250042 0.55663 -0.000182022 -0.947836 1.3493 0.250517 -0.000988356 0.486461 0.00818906 0.00836705 0.588684 0.0113991 0.792111 0.0327698 -0.0665985 0.700104 -0.0341452 0.956332 0.741949 0.032722 -0.0686295 0.699942 -0.0379029 0.956055 0.74185 0.0272864 -0.0526279 1.12264 -0.0364272 1.34763 1.04922 0.0170407 -0.0406236 0.923615 -0.0211358 1.16943 0.909512 0.0694963 0.104334 0.365423 0.334626 0.794161 0.469003 0.193312 0.0452679 0.108871 0.323531 0.470998 0.672249 0.564247 0.0886977 0.12 0.02 0.00739224 1 0 0 0" ctrl="0.250042 0.553228 -8.41719e-05 -0.948967 1.34973 0.250231 -0.000425828 0.469978 -0.000847258 0.0040798 0.579774 0.00541722 0.791329 0.014933 -0.0307096 0.691236 -0.0153932 0.955215 0.742001 0.0161427 -0.034095 0.691914 -0.0188288 0.955176 0.741952 0.0116854 -0.0230115 1.11726 -0.0148669 1.34919 1.04961 0.0085596 -0.0202779 0.920709 -0.010556 1.16977 0.909762"/>
+    <key name="grip" qpos="0.250006 0.556706 -0.000184383 -0.947784 1.3492 0.250545 -0.0010894 0.470818 -0.0650998 -0.037984 0.617405 -0.0440119 0.790752 0.011052 -0.0220297 0.689448 -0.0112321 0.954955 0.742017 0.0110491 -0.0177192 0.689487 -0.00801006 0.954701 0.741601 0.00837669 -0.0204546 1.11588 -0.0155157 1.34931 1.04974 0.00568026 -0.0135006 0.919696 -0.00703109 1.16988 0.909845 0.0734892 0.100265 0.373398 0.196822 0.849997 0.460705 0.16284 0.0415571 0.112918 0.311973 0.0510661 0.808902 0.585717 0.00250439 0.12 0.02 0.007447 1 0 0 0" ctrl="0.250005 0.553303 -8.85662e-05 -0.948916 1.34961 0.25026 -0.000531491 0.464664 -0.0684754 -0.0395416 0.614528 -0.0461009 0.790461 0.00517283 -0.0101797 0.686289 -0.00509973 0.95448 0.742012 0.00550227 -0.0113306 0.686518 -0.00625449 0.954485 0.741998 0.00392 -0.00764325 1.11419 -0.0049441 1.34977 1.04987 0.00285011 -0.00674363 0.918621 -0.00351252 1.16995 0.909923"/>
   </keyframe>
 </mujoco>

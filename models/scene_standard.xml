@@ -149,42 +149,42 @@
   </worldbody>
 
   <contact>
-    <pair geom1="web" geom2="stick1_capsule" name="web__stick1_capsule" condim="4"/>
-    <pair geom1="web" geom2="stick2_capsule" name="web__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_proximal_capsule" geom2="stick1_capsule" name="ring_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_proximal_capsule" geom2="stick2_capsule" name="ring_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_middle_capsule" geom2="stick1_capsule" name="ring_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_middle_capsule" geom2="stick2_capsule" name="ring_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="ring_distal_capsule" geom2="stick1_capsule" name="ring_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="ring_distal_capsule" geom2="stick2_capsule" name="ring_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_proximal_capsule" geom2="stick1_capsule" name="little_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_proximal_capsule" geom2="stick2_capsule" name="little_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_middle_capsule" geom2="stick1_capsule" name="little_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_middle_capsule" geom2="stick2_capsule" name="little_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="little_distal_capsule" geom2="stick1_capsule" name="little_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="little_distal_capsule" geom2="stick2_capsule" name="little_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4"/>
-    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4"/>
-    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4"/>
-    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4"/>
+    <pair geom1="web" geom2="stick1_capsule" name="web__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="web" geom2="stick2_capsule" name="web__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_proximal_capsule" geom2="stick1_capsule" name="ring_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_proximal_capsule" geom2="stick2_capsule" name="ring_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_middle_capsule" geom2="stick1_capsule" name="ring_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_middle_capsule" geom2="stick2_capsule" name="ring_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_distal_capsule" geom2="stick1_capsule" name="ring_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="ring_distal_capsule" geom2="stick2_capsule" name="ring_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_proximal_capsule" geom2="stick1_capsule" name="little_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_proximal_capsule" geom2="stick2_capsule" name="little_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_middle_capsule" geom2="stick1_capsule" name="little_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_middle_capsule" geom2="stick2_capsule" name="little_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_distal_capsule" geom2="stick1_capsule" name="little_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="little_distal_capsule" geom2="stick2_capsule" name="little_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4" solimp="0.95 0.99"/>
   </contact>
 
   <actuator>
@@ -195,36 +195,36 @@
     <general name="wrist_roll" joint="wrist_roll" ctrlrange="-1 2.6" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_pitch" joint="wrist_pitch" ctrlrange="-1.2 1.2" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_yaw" joint="wrist_yaw" ctrlrange="-0.8 0.8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
-    <general name="thumb_cmc_flex" joint="thumb_cmc_flex" ctrlrange="-0.6 1.2" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_cmc_abd" joint="thumb_cmc_abd" ctrlrange="-0.6 0.9" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_cmc_roll" joint="thumb_cmc_roll" ctrlrange="-0.9 0.9" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.3 1.1" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.4 0.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_ip" joint="thumb_ip" ctrlrange="-0.3 1.5" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_palm_flex" joint="index_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_palm_abd" joint="index_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_palm_flex" joint="middle_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_palm_abd" joint="middle_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_palm_flex" joint="ring_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_palm_abd" joint="ring_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_mcp_flex" joint="ring_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_mcp_abd" joint="ring_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_pip" joint="ring_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="ring_dip" joint="ring_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_palm_flex" joint="little_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_palm_abd" joint="little_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_mcp_flex" joint="little_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_mcp_abd" joint="little_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_pip" joint="little_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="little_dip" joint="little_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
+    <general name="thumb_cmc_flex" joint="thumb_cmc_flex" ctrlrange="-0.6 1.2" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_cmc_abd" joint="thumb_cmc_abd" ctrlrange="-0.6 0.9" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_cmc_roll" joint="thumb_cmc_roll" ctrlrange="-0.9 0.9" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.3 1.1" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.4 0.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_ip" joint="thumb_ip" ctrlrange="-0.3 1.5" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_palm_flex" joint="index_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_palm_abd" joint="index_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_palm_flex" joint="middle_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_palm_abd" joint="middle_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_palm_flex" joint="ring_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_palm_abd" joint="ring_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_mcp_flex" joint="ring_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_mcp_abd" joint="ring_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_pip" joint="ring_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="ring_dip" joint="ring_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_palm_flex" joint="little_palm_flex" ctrlrange="-0.15 0.3" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_palm_abd" joint="little_palm_abd" ctrlrange="-0.12 0.12" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_mcp_flex" joint="little_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_mcp_abd" joint="little_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_pip" joint="little_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="little_dip" joint="little_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
   </actuator>
 
   <sensor>
@@ -248,6 +248,6 @@
   </sensor>
 
   <keyframe>
-    <key name="grip" qpos="0.250012 0.556093 -9.50286e-05 -0.948152 1.3496 0.250289 -0.000648479 0.482256 0.016673 0.00358479 0.575599 0.00331931 0.790612 0.0173224 -0.039465 0.689637 -0.0118572 0.955072 0.742009 0.0147852 -0.0358335 0.688569 -0.0108505 0.95479 0.741987 0.00607597 -0.0578432 1.22207 -0.0270745 1.45336 1.14977 0.00887694 -0.0242563 0.919405 -0.00627053 1.16988 0.909859 0.0699141 0.103419 0.367911 0.297405 0.825625 0.437029 0.197226 0.0628466 0.0951016 0.31742 0.235686 0.842726 0.447184 -0.185179 0.12 0.02 0.00739224 1 0 0 0" ctrl="0.250012 0.552995 -4.88977e-05 -0.949101 1.34981 0.250138 -0.000313307 0.495527 0.00767054 0.00118616 0.572609 0.0017774 0.790378 0.0071083 -0.0166674 0.685915 -0.00446044 0.95442 0.74201 0.00739447 -0.0178614 0.686089 -0.00540798 0.95442 0.741997 0.00389153 -0.0227833 1.21589 -0.00945778 1.45103 1.14989 0.00444729 -0.0121149 0.918481 -0.00313235 1.16995 0.90993"/>
+    <key name="grip" qpos="0.25 0.553107 -3.71978e-05 -0.94905 1.34984 0.250138 -0.000338937 0.180076 -0.333328 -0.029934 0.733648 -0.198122 0.2653 -0.142862 0.00689005 0.262585 -0.0533845 1.80006 0.257047 -0.13433 0.0679169 0.643493 0.280207 1.64409 0.0444761 -0.0421511 0.0240912 0.859522 0.253691 1.38737 0.786806 0.00160862 -0.00464294 0.430465 -0.00120579 0.720102 0.560014 0.0726977 0.0938479 0.348895 0.200072 0.900992 0.384947 -0.00106047 0.0674315 0.0991368 0.34536 0.158983 0.909128 0.377823 0.0738889 0.12 0.02 0.007447 1 0 0 0" ctrl="0.25 0.55 0 -0.95 1.35 0.25 0 0.182353 -0.334614 -0.0317626 0.733115 -0.200108 0.265098 -0.144698 0.0125172 0.261976 -0.0522102 1.8 0.257036 -0.137079 0.068921 0.643333 0.279544 1.64554 0.045371 -0.0471068 0.0424202 0.856778 0.262289 1.38591 0.786812 4.47035e-09 0 0.43 0 0.72 0.56"/>
   </keyframe>
 </mujoco>

@@ -96,30 +96,30 @@
   </worldbody>
 
   <contact>
-    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_middle_capsule" geom2="stick1_capsule" name="thumb_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_middle_capsule" geom2="stick2_capsule" name="thumb_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="4"/>
-    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4"/>
-    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4"/>
-    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4"/>
-    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4"/>
-    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4"/>
-    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick1_capsule" name="thumb_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_proximal_capsule" geom2="stick2_capsule" name="thumb_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_middle_capsule" geom2="stick1_capsule" name="thumb_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_middle_capsule" geom2="stick2_capsule" name="thumb_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick1_capsule" name="thumb_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="thumb_distal_capsule" geom2="stick2_capsule" name="thumb_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick1_capsule" name="index_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_proximal_capsule" geom2="stick2_capsule" name="index_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick1_capsule" name="index_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_middle_capsule" geom2="stick2_capsule" name="index_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick1_capsule" name="index_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="index_distal_capsule" geom2="stick2_capsule" name="index_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick1_capsule" name="middle_proximal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_proximal_capsule" geom2="stick2_capsule" name="middle_proximal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick1_capsule" name="middle_middle_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_middle_capsule" geom2="stick2_capsule" name="middle_middle_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick1_capsule" name="middle_distal_capsule__stick1_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="middle_distal_capsule" geom2="stick2_capsule" name="middle_distal_capsule__stick2_capsule" condim="6" friction="1 1 0.1 0.01 0.01" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="stick2_capsule" name="stick1_capsule__stick2_capsule" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick1_capsule" name="stick1_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="stick2_capsule" name="stick2_capsule__table" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick1_capsule" geom2="object0_geom" name="stick1_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="stick2_capsule" geom2="object0_geom" name="stick2_capsule__object0_geom" condim="4" solimp="0.95 0.99"/>
+    <pair geom1="table" geom2="object0_geom" name="object0_geom__table" condim="4" solimp="0.95 0.99"/>
   </contact>
 
   <actuator>
@@ -130,18 +130,18 @@
     <general name="wrist_roll" joint="wrist_roll" ctrlrange="-1 2.6" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_pitch" joint="wrist_pitch" ctrlrange="-1.2 1.2" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
     <general name="wrist_yaw" joint="wrist_yaw" ctrlrange="-0.8 0.8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="pos" biastype="affine" gainprm="500" biasprm="0 -500 -30"/>
-    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_pip" joint="thumb_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="thumb_dip" joint="thumb_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
-    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-2 2" input="pos" biastype="affine" gainprm="2" biasprm="0 -2 -0.05"/>
+    <general name="thumb_mcp_flex" joint="thumb_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_mcp_abd" joint="thumb_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_pip" joint="thumb_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="thumb_dip" joint="thumb_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_flex" joint="index_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_mcp_abd" joint="index_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_pip" joint="index_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="index_dip" joint="index_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_flex" joint="middle_mcp_flex" ctrlrange="-0.35 1.6" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_mcp_abd" joint="middle_mcp_abd" ctrlrange="-0.35 0.35" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_pip" joint="middle_pip" ctrlrange="0 1.8" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
+    <general name="middle_dip" joint="middle_dip" ctrlrange="0 1.4" ctrllimited="true" forcelimited="true" forcerange="-6 6" input="pos" biastype="affine" gainprm="6" biasprm="0 -6 -0.1"/>
   </actuator>
 
   <sensor>
@@ -163,6 +163,6 @@
   </sensor>
 
   <keyframe>
-    <key name="grip" qpos="0.249998 0.556004 -7.83242e-06 -0.948227 1.34994 0.25004 -0.000354316 0.840373 0.0180714 1.0904 0.869503 0.830638 0.0481956 1.09099 0.870287 0.839939 0.0754987 1.09339 0.870558 0.00147601 0.123538 -2.68253e-07 0.36786 0.929774 0.0131525 0.00517611 0.0451492 0.0275506 0.217099 -0.425335 0.6534 0.369884 0.505316 0.12 0.02 0.00739224 1 0 0 0" ctrl="0.249995 0.553015 3.37752e-06 -0.949099 1.34998 0.249988 -0.00020595 0.836462 0.0164196 1.09072 0.869794 0.829412 0.0532898 1.0902 0.870156 0.839894 0.0716399 1.09229 0.870277"/>
+    <key name="grip" qpos="0.249925 0.555973 6.39963e-06 -0.94825 1.34986 0.25009 -0.000347887 0.778823 0.0227292 1.08999 0.869846 0.665994 0.0859654 1.06344 0.87011 0.719261 -0.126378 0.958692 0.870207 0.00333515 0.33709 0.0147613 -0.662985 0.10542 0.0167375 0.740984 0.0774218 0.0414507 0.342634 -0.0437276 0.93183 0.0054999 0.360208 0.12 0.02 0.007447 1 0 0 0" ctrl="0.249926 0.552957 1.76858e-05 -0.949138 1.34991 0.250033 -0.000180081 0.777449 0.0222032 1.09007 0.869938 0.694512 0.0759715 1.06316 0.870057 0.736796 -0.0882633 0.984699 0.870099"/>
   </keyframe>
 </mujoco>

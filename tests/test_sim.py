@@ -16,11 +16,11 @@ from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
 # sub-steps) from the same state with the same controls. Contacts make the two engines
 # diverge slowly (different collision and solver arithmetic, float32 vs float64).
 HAND_QPOS_ATOL = 0.02  # rad
-STICK_POS_ATOL = 0.003  # m
+STICK_POS_ATOL = 0.005  # m (measured 2.9 mm with the IK grip keyframe)
 # Grip hold: the keyframe grip keeps both stick tips within this distance of their start for
-# HOLD_SECONDS (measured drift is reported by the test; see README for the 5 s figure).
-HOLD_SECONDS = 1.0
-HOLD_TIP_BOUND = 0.015  # m
+# HOLD_SECONDS (the measured drift is printed by the test).
+HOLD_SECONDS = 5.0
+HOLD_TIP_BOUND = 0.02  # m
 
 N_COMPARE = 25  # control steps
 BATCH = 8

@@ -33,6 +33,7 @@ from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, capsule_distance, closest_on_segment
 from mjx_chop.grip.styles import Style
 from mjx_chop.scene.builder import SceneInfo
+from mjx_chop.scene.layout import StickLayout, default_stick_layout
 
 IK_Z0 = 0.001  # m, barrier width of the paper's clog(δ, 0.001)
 CLEAR_Z0 = 0.007  # m, barrier width for fingertips that must stay off the sticks
@@ -42,48 +43,6 @@ RESIDUAL_WEIGHT = 1e6  # per m²: 1 mm of residual costs 1
 REG_WEIGHT = 1e-4  # pull towards the T-pose, per rad²
 SIDE_WEIGHT = 0.05  # prior keeping each contact on its finger's preferred side of the stick
 REACHED = 0.001  # m: a contact whose residual is below this counts as reached
-
-
-@dataclasses.dataclass(frozen=True)
-class StickLayout:
-    """The two sticks in the palm frame (the T-pose grip): rear end points (2, 3) m, unit axes
-    (2, 3) rear → tip, radius m, length m (cylinder part)."""
-
-    rear: np.ndarray
-    axis: np.ndarray
-    radius: float
-    length: float
-
-    def centre(self, k: int) -> np.ndarray:
-        return self.rear[k] + 0.5 * self.length * self.axis[k]
-
-
-def default_stick_layout(info: SceneInfo) -> StickLayout:
-    """Default sticks relative to the palm, scaled with the hand.
-
-    Stick 2 (lower) passes just under the thumb–index web and runs distally, ulnarly and
-    palmarly; stick 1 (upper) starts 3 cm to its radial/dorsal side and their tips meet.
-    """
-    cfg, g = info.config, info.hand
-    size = g.palm_radius / 0.012 if g.name != "trifinger" else 1.0
-    r, length = cfg.stick_radius, 2 * cfg.stick_half_length
-    d2 = np.array([0.9, -0.32, -0.35])
-    if g.web_from is not None and g.web_to is not None:
-        support = np.array([0.04, 0.03, -0.025]) * size
-    else:
-        support = np.array([0.08, 0.0, -0.03])
-        d2 = np.array([0.9, -0.1, -0.4])
-    d2 /= np.linalg.norm(d2)
-    side = np.array([0.0, 0.5, 0.85])
-    side -= side.dot(d2) * d2
-    side /= np.linalg.norm(side)
-    rear_overhang = 0.07 * size  # m of stick behind the support point
-    rear2 = support - rear_overhang * d2
-    tip2 = rear2 + length * d2
-    tip1 = tip2 + 2.1 * r * side
-    rear1 = rear2 + 0.03 * size * side
-    d1 = (tip1 - rear1) / np.linalg.norm(tip1 - rear1)
-    return StickLayout(np.stack([rear1, rear2]), np.stack([d1, d2]), r, length)
 
 
 # Side of its stick each finger touches (palm frame, projected ⟂ to the stick): thumb from the

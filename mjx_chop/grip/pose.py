@@ -11,8 +11,8 @@ import numpy as np
 
 from mjx_chop.grip.ik import REACHED, GripIK, IKResult
 from mjx_chop.grip.styles import Style
-from mjx_chop.scene.builder import STICK_NAMES, quat_from_x_axis
-from mjx_chop.scene.keyframe import ARM_KEYFRAME
+from mjx_chop.scene.builder import STICK_NAMES
+from mjx_chop.scene.keyframe import grip_qpos
 
 
 def solve_styles(ik: GripIK, styles: list[Style], x: np.ndarray | None = None) -> IKResult:
@@ -26,22 +26,8 @@ def solve_styles(ik: GripIK, styles: list[Style], x: np.ndarray | None = None) -
 
 def scene_qpos(m: mujoco.MjModel, ik: GripIK, q_hand: np.ndarray) -> np.ndarray:
     """qpos of ``m`` with the arm at the keyframe, the hand at ``q_hand`` and both sticks at the
-    IK's stick layout relative to the palm (objects stay where the model puts them)."""
-    d = mujoco.MjData(m)
-    mujoco.mj_resetData(m, d)
-    for name, angle in zip(ik.info.arm_joints, ARM_KEYFRAME):
-        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0:
-            d.joint(name).qpos = angle
-    for name, angle in zip(ik.kin.joint_names, q_hand):
-        d.joint(name).qpos = angle
-    mujoco.mj_kinematics(m, d)
-    palm = d.body("palm")
-    rot = palm.xmat.reshape(3, 3)
-    for k, stick in enumerate(STICK_NAMES):
-        quat = np.zeros(4)
-        mujoco.mju_mulQuat(quat, palm.xquat.copy(), quat_from_x_axis(ik.layout.axis[k], np.array([0.0, 0.0, 1.0])))
-        d.joint(f"{stick}_free").qpos = np.r_[palm.xpos + rot @ ik.layout.centre(k), quat]
-    return d.qpos.copy()
+    IK's stick layout relative to the palm."""
+    return grip_qpos(m, ik.info, ik.layout, dict(zip(ik.kin.joint_names, map(float, q_hand))))
 
 
 def pose_record(ik: GripIK, style: Style, x: np.ndarray, result: IKResult, index: int | None = None) -> dict:

@@ -15,12 +15,21 @@ __all__ = ["SceneConfig", "ObjectSpec", "SceneInfo", "reduced_config", "build", 
 
 
 def build_spec_with_key(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
-    """The scene's spec with its ``grip`` keyframe (computed by a short native settle)."""
-    from mjx_chop.scene.keyframe import grip_keyframe
+    """The scene's spec with its ``grip`` keyframe.
+
+    With a shipped IK grip for the morphology (``scene/data/grip_<morphology>.json``) the keyframe
+    is that pose pressed onto the sticks and released softly; otherwise fingers are closed onto
+    designed stick poses (``keyframe.grip_keyframe``). Both settle in native MuJoCo.
+    """
+    from mjx_chop.scene.keyframe import grip_keyframe, ik_grip_keyframe, load_grip_data
 
     spec, info = build_spec(cfg)
     m = spec.compile()
-    qpos, ctrl = grip_keyframe(m, info)
+    data = load_grip_data(cfg.morphology)
+    if data is not None:
+        qpos, ctrl = ik_grip_keyframe(spec, m, info, data)
+    else:
+        qpos, ctrl = grip_keyframe(m, info)
     spec.add_key(name="grip", qpos=qpos.tolist(), ctrl=ctrl.tolist(), time=0.0)
     return spec, info
 

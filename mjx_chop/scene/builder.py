@@ -153,13 +153,13 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
         object_names.append(name)
 
     # Explicit contact pairs.
-    def pair(g1: str, g2: str) -> None:
+    def pair(g1: str, g2: str, friction=cfg.friction, condim: int = cfg.condim) -> None:
         spec.add_pair(
             name=f"{g1}__{g2}",
             geomname1=g1,
             geomname2=g2,
-            condim=cfg.condim,
-            friction=[cfg.friction[0], cfg.friction[0], cfg.friction[1], cfg.friction[2], cfg.friction[2]],
+            condim=condim,
+            friction=[friction[0], friction[0], friction[1], friction[2], friction[2]],
             solref=list(cfg.solref),
             solimp=[*cfg.solimp, 0.5, 2.0],
         )
@@ -167,7 +167,7 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
     sticks = [_stick_geom_name(0), _stick_geom_name(1)]
     for g in hand_contacts:
         for s in sticks:
-            pair(g, s)
+            pair(g, s, cfg.pad_friction, cfg.pad_condim)
     pair(sticks[0], sticks[1])
     if cfg.table:
         for s in sticks:

@@ -67,10 +67,18 @@ class SceneConfig:
     cone: str = "elliptic"  # elliptic cones slip less than pyramidal ones (no noslip in MJX)
     impratio: float = 2.0  # >1 makes friction stiffer than normal force: less creep
     # --- contact parameters of the explicit pairs
-    friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)  # sliding, torsional, rolling
+    friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)  # sliding, torsional, rolling (original)
     condim: int = 4  # sliding + torsional friction, as the original code
+    # Hand ↔ stick pairs: a capsule–capsule contact is one point, while a finger pad touches the
+    # stick over a patch that resists twisting and rolling. Torsional 0.1 m and rolling 0.01 m
+    # friction stand in for the patch (and for the noslip solver MJX lacks): with the original
+    # (0.005, 1e-4) every IK grip dropped a stick within 2 s; with these the standard grip holds.
+    pad_friction: tuple[float, float, float] = (1.0, 0.1, 0.01)
+    pad_condim: int = 6
     solref: tuple[float, float] = (0.02, 1.0)
-    solimp: tuple[float, float, float] = (0.9, 0.95, 0.001)  # paper's best setting (§7.6)
+    # Stiffer than the paper's best (0.9, 0.95, 0.001): without noslip, soft contacts let the
+    # sticks creep out of a still hand; (0.95, 0.99) halves the creep in the hold test.
+    solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
     # --- chopsticks
     stick_half_length: float = 0.13  # m (26 cm stick)
     stick_radius: float = 0.004  # m
@@ -83,9 +91,9 @@ class SceneConfig:
     wrist_kp: float = 500.0
     wrist_kv: float = 30.0
     wrist_force: float = 100.0
-    hand_kp: float = 2.0  # N·m/rad per finger joint
-    hand_kv: float = 0.05
-    hand_force: float = 2.0  # N·m, order of the Shadow hand's finger torques
+    hand_kp: float = 6.0  # N·m/rad per finger joint: 3 mm of press gives ~1 N of grip
+    hand_kv: float = 0.1
+    hand_force: float = 6.0  # N·m
     hand_armature: float = 2e-4  # kg·m², keeps explicit kp stable at sim_dt
     arm_armature: float = 0.02
 
@@ -111,8 +119,9 @@ class SceneConfig:
         for name in ("stick_half_length", "stick_radius", "stick_density", "impratio"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r} must be > 0")
-        if self.condim not in (1, 3, 4, 6):
-            raise unknown("condim", self.condim, (1, 3, 4, 6))
+        for name in ("condim", "pad_condim"):
+            if getattr(self, name) not in (1, 3, 4, 6):
+                raise unknown(name, getattr(self, name), (1, 3, 4, 6))
         for obj in self.objects:
             obj.validate()
 

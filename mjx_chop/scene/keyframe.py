@@ -12,11 +12,16 @@ grip IK of issue 3 is meant to replace the designed stick lines.
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 
 import mujoco
 import numpy as np
 
-from mjx_chop.scene.builder import STICK_NAMES, SceneInfo, quat_from_x_axis
+from mjx_chop.errors import ConfigError
+from mjx_chop.scene.layout import StickLayout, default_stick_layout
+
+from mjx_chop.scene.builder import ARM_JOINTS, STICK_NAMES, SceneInfo, quat_from_x_axis
 
 # Keyframe arm angles (rad), in ARM_JOINTS order: hand in front of the body, thumb up,
 # sticks pointing forward and down towards the table.
@@ -198,3 +203,127 @@ def grip_keyframe(m: mujoco.MjModel, info: SceneInfo, close_s: float = 0.4, sett
     for _ in range(int(round(settle_s / m.opt.timestep))):
         mujoco.mj_step(m, d)
     return d.qpos.copy(), ctrl
+
+
+# ----------------------------------------------------------------------------------------------
+# Keyframe from a shipped IK grip (mjx_chop/scene/data/grip_<morphology>.json, made by
+# `mjx-chop keyframes`): the hand pose of a style solved by the grip IK, with the sticks at the
+# default layout. Morphologies without such a file use ``grip_keyframe`` above.
+DATA_DIR = os.path.join(os.path.dirname(__file__), "data")
+PRESS = 0.003  # m: PD targets push each touching fingertip this far into its stick
+RAMP_S, RELEASE_S, SETTLE_S = 0.5, 1.5, 2.0  # s: press ramp, weld fade-out, free settle
+
+
+def grip_data_path(morphology: str) -> str:
+    return os.path.join(DATA_DIR, f"grip_{morphology}.json")
+
+
+def load_grip_data(morphology: str) -> dict | None:
+    """The shipped IK grip of ``morphology`` (JSON), or None if there is none."""
+    path = grip_data_path(morphology)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        data = json.load(f)
+    for key in ("style", "q_rad"):
+        if key not in data:
+            raise ConfigError(f"{path} is not a grip file: missing {key!r}")
+    return data
+
+
+def grip_qpos(m: mujoco.MjModel, info: SceneInfo, layout: StickLayout, q_hand: dict[str, float]) -> np.ndarray:
+    """qpos with the arm at ``ARM_KEYFRAME``, the hand at ``q_hand`` (joint name → rad) and both
+    sticks at ``layout`` relative to the palm."""
+    d = mujoco.MjData(m)
+    mujoco.mj_resetData(m, d)
+    for (name, _, _), angle in zip(ARM_JOINTS, ARM_KEYFRAME):
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0:  # absent in the reduced scene
+            d.joint(name).qpos = angle
+    for name, angle in q_hand.items():
+        d.joint(name).qpos = angle
+    mujoco.mj_kinematics(m, d)
+    palm = d.body("palm")
+    rot = palm.xmat.reshape(3, 3)
+    for k, stick in enumerate(STICK_NAMES):
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, palm.xquat.copy(), quat_from_x_axis(layout.axis[k], np.array([0.0, 0.0, 1.0])))
+        d.joint(f"{stick}_free").qpos = np.r_[palm.xpos + rot @ layout.centre(k), quat]
+    return d.qpos.copy()
+
+
+def press_targets(m: mujoco.MjModel, info: SceneInfo, qpos: np.ndarray, contacts: tuple[int, ...],
+                  press: float = PRESS) -> np.ndarray:
+    """PD targets (nu,): the pose's angles, plus for each touching finger the joint offset
+    (pseudo-inverse of its fingertip Jacobian) that moves its contact point ``press`` m into
+    its stick along the contact normal."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    hand_ids = [m.joint(j).id for j in info.hand_joints]
+    dofs = m.jnt_dofadr[hand_ids]
+    target = qpos[m.jnt_qposadr[hand_ids]].copy()
+    fromto = np.zeros(6)
+    for finger, stick in zip(info.hand.finger_names, contacts):
+        if stick == 0:
+            continue
+        gid = m.geom(f"{finger}_distal_capsule").id
+        mujoco.mj_geomDistance(m, d, gid, m.geom(f"{STICK_NAMES[stick - 1]}_capsule").id, 0.3, fromto)
+        normal = fromto[3:] - fromto[:3]
+        normal /= np.linalg.norm(normal) + 1e-12
+        jacp = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jacp, None, fromto[:3].copy(), m.geom_bodyid[gid])
+        own = np.array([j.startswith(f"{finger}_") and "palm" not in j for j in info.hand_joints], float)
+        target += np.linalg.pinv(jacp[:, dofs] * own, rcond=1e-3) @ (press * normal)
+    ctrl = qpos[m.jnt_qposadr[m.actuator_trnid[:, 0]]].copy()
+    index = {jid: i for i, jid in enumerate(hand_ids)}
+    for a in range(m.nu):
+        jid = int(m.actuator_trnid[a, 0])
+        if jid in index:
+            ctrl[a] = target[index[jid]]
+    return np.clip(ctrl, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
+
+
+def soft_release(spec: mujoco.MjSpec, qpos: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+    """Settle a grip without an impulse: each stick is welded to the palm, the press is ramped
+    in over ``RAMP_S``, the welds fade out over ``RELEASE_S`` (solref time constant 0.02 → 1 s),
+    then everything moves freely for ``SETTLE_S``. Returns the settled qpos."""
+    work = spec.copy()
+    for stick in STICK_NAMES:
+        work.add_equality(name=f"{stick}_pin", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                          name1=stick, name2="palm", solref=[0.02, 1.0])
+    m = work.compile()
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    for stick in STICK_NAMES:  # weld reference = the current relative pose (palm in stick frame)
+        e = m.equality(f"{stick}_pin").id
+        b1, b2 = d.body(stick), d.body("palm")
+        inv = np.zeros(4)
+        mujoco.mju_negQuat(inv, b1.xquat)
+        rel = np.zeros(4)
+        mujoco.mju_mulQuat(rel, inv, b2.xquat)
+        m.eq_data[e, 0:3] = 0.0
+        m.eq_data[e, 3:6] = b1.xmat.reshape(3, 3).T @ (b2.xpos - b1.xpos)
+        m.eq_data[e, 6:10] = rel
+        m.eq_data[e, 10] = 1.0
+    start = qpos[m.jnt_qposadr[m.actuator_trnid[:, 0]]]
+    n_ramp, n_release, n_settle = (int(round(t / m.opt.timestep)) for t in (RAMP_S, RELEASE_S, SETTLE_S))
+    for k in range(n_ramp):
+        a = (k + 1) / n_ramp
+        d.ctrl[:] = (1 - a) * start + a * ctrl
+        mujoco.mj_step(m, d)
+    for k in range(n_release):
+        m.eq_solref[:, 0] = 0.02 * 50.0 ** ((k + 1) / n_release)
+        mujoco.mj_step(m, d)
+    d.eq_active[:] = 0
+    for _ in range(n_settle):
+        mujoco.mj_step(m, d)
+    return d.qpos.copy()
+
+
+def ik_grip_keyframe(spec: mujoco.MjSpec, m: mujoco.MjModel, info: SceneInfo, data: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, ctrl) of the keyframe made from a shipped IK grip: press targets + soft release."""
+    contacts = tuple(int(c) for c in str(data["style"]).split(","))
+    qpos = grip_qpos(m, info, default_stick_layout(info), data["q_rad"])
+    ctrl = press_targets(m, info, qpos, contacts)
+    return soft_release(spec, qpos, ctrl), ctrl
