@@ -159,11 +159,14 @@ def _grip_ik(hand: str):
     from mjx_chop.grip.ik import GripIK
     from mjx_chop.scene import SceneConfig, build, reduced_config
 
+    from mjx_chop.scene import build_spec
+
     mjx_chop.enable_compilation_cache()
     SceneConfig(morphology=hand).validate()
     m_red, info = build(reduced_config(morphology=hand))
     m_full, _ = build(SceneConfig(morphology=hand))
-    return GripIK(m_red, info), m_red, m_full
+    spec_red, _ = build_spec(reduced_config(morphology=hand))
+    return GripIK(m_red, info), (spec_red, m_red), m_full
 
 
 def _parse_x(text: str | None, style, ik):
@@ -194,12 +197,13 @@ def cmd_pose(args: argparse.Namespace) -> int:
     from mjx_chop.sim.render import save_png
 
     style = parse_style(args.style, len(hand_geometry(args.hand).finger_names))
-    ik, m_red, m_full = _grip_ik(args.hand)
+    ik, red, m_full = _grip_ik(args.hand)
     x = _parse_x(args.x, style, ik)
     result = P.solve_styles(ik, [style], x[None])
     record = P.pose_record(ik, style, x, result, 0)
     q = [record["q_rad"][j] for j in ik.kin.joint_names]
-    drift = P.hold_drift(m_red, P.scene_qpos(m_red, ik, q), args.hold)
+    spec_red, m_red = red
+    drift = P.hold_drift(spec_red, m_red, ik.info, P.scene_qpos(m_red, ik, q), style, args.hold)
     record["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
     stem = os.path.join(args.out_dir, f"pose_{args.hand}_{style.key}")
     P.write_json(record, stem + ".json")
@@ -219,7 +223,7 @@ def cmd_poses(args: argparse.Namespace) -> int:
     from mjx_chop.grip.styles import enumerate_styles
     from mjx_chop.sim.render import save_png
 
-    ik, m_red, m_full = _grip_ik(args.hand)
+    ik, (spec_red, m_red), m_full = _grip_ik(args.hand)
     styles = enumerate_styles(len(ik.fingers))
     x = np.stack([ik.default_x(s) for s in styles])
     result = P.solve_styles(ik, styles, x)
@@ -228,7 +232,7 @@ def cmd_poses(args: argparse.Namespace) -> int:
     for i, s in enumerate(styles):
         rec = P.pose_record(ik, s, x[i], result, i)
         q = [rec["q_rad"][j] for j in ik.kin.joint_names]
-        drift = P.hold_drift(m_red, P.scene_qpos(m_red, ik, q), args.hold)
+        drift = P.hold_drift(spec_red, m_red, ik.info, P.scene_qpos(m_red, ik, q), s, args.hold)
         rec["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
         records.append(rec)
         free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]

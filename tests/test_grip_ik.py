@@ -131,3 +131,24 @@ def test_bad_x_and_style_are_refused(ik) -> None:
     ik.check_x(style, bad)
     with pytest.raises(ConfigError, match="the standard hand has 5 fingers"):
         ik.style_arrays(parse_style("1,1,2", 3))
+
+
+HOLD_SECONDS = 2.0
+HOLD_BOUND = 0.02  # m of stick-tip drift over HOLD_SECONDS that still counts as held
+
+
+def test_ik_poses_hold_the_sticks(ik, all_styles) -> None:
+    """Physical check (native MuJoCo): pressed PD targets + soft release, then 2 s of holding."""
+    from mjx_chop.grip.pose import hold_drift, scene_qpos
+    from mjx_chop.scene import build_spec
+
+    m, _ = build(reduced_config())
+    spec, _ = build_spec(reduced_config())
+    styles, r = all_styles
+    drifts = {}
+    for s, q in zip(styles, np.asarray(r.q)):
+        drifts[str(s)] = hold_drift(spec, m, ik.info, scene_qpos(m, ik, q), s, HOLD_SECONDS).max()
+    print({k: round(1000 * v, 1) for k, v in drifts.items()})
+    held = [k for k, v in drifts.items() if v < HOLD_BOUND]
+    assert "1,1,1,2,0" in held
+    assert len(held) >= 14  # measured: all but (1,0,1,0,2), (1,1,1,1,2), (1,1,2,2,2)

@@ -12,7 +12,7 @@ import numpy as np
 from mjx_chop.grip.ik import REACHED, GripIK, IKResult
 from mjx_chop.grip.styles import Style
 from mjx_chop.scene.builder import STICK_NAMES
-from mjx_chop.scene.keyframe import grip_qpos
+from mjx_chop.scene.keyframe import grip_qpos, press_targets, soft_release
 
 
 def solve_styles(ik: GripIK, styles: list[Style], x: np.ndarray | None = None) -> IKResult:
@@ -118,18 +118,20 @@ def contact_sheet(images: list[np.ndarray], columns: int = 3) -> np.ndarray:
     return sheet
 
 
-def hold_drift(m: mujoco.MjModel, qpos: np.ndarray, seconds: float = 2.0) -> np.ndarray:
-    """Physical check in native MuJoCo: PD targets = the pose's joint angles, sticks free.
+def hold_drift(spec: mujoco.MjSpec, m: mujoco.MjModel, info, qpos: np.ndarray, style: Style,
+               seconds: float = 2.0) -> np.ndarray:
+    """Physical check in native MuJoCo, the way the scene keyframe is made: PD targets press each
+    touching fingertip into its stick, the sticks are released softly from a weld
+    (``keyframe.soft_release``), then the targets hold the pose for ``seconds``.
 
-    Returns the (2,) displacement (m) of the stick tips after ``seconds``.
+    Returns the (2,) displacement (m) of the stick tips over those ``seconds``.
     """
+    ctrl = press_targets(m, info, qpos, style.contacts)
     d = mujoco.MjData(m)
-    d.qpos[:] = qpos
-    for i in range(m.nu):
-        d.ctrl[i] = qpos[m.jnt_qposadr[m.actuator_trnid[i, 0]]]
+    d.qpos[:] = soft_release(spec, qpos, ctrl)
+    d.ctrl[:] = ctrl
     mujoco.mj_forward(m, d)
     tips0 = np.array([d.site(f"{s}_tip").xpos.copy() for s in STICK_NAMES])
-    steps = int(round(seconds / m.opt.timestep))
-    for _ in range(steps):
+    for _ in range(int(round(seconds / m.opt.timestep))):
         mujoco.mj_step(m, d)
     return np.linalg.norm(np.array([d.site(f"{s}_tip").xpos for s in STICK_NAMES]) - tips0, axis=1)
