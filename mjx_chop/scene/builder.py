@@ -207,9 +207,9 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
             spec.add_sensor(
                 name=f"{body}_{suffix}",
                 type=stype,
-                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                objtype=mujoco.mjtObj.mjOBJ_XBODY,  # the body frame (mjOBJ_BODY would be the inertial frame)
                 objname=body,
-                reftype=mujoco.mjtObj.mjOBJ_BODY,
+                reftype=mujoco.mjtObj.mjOBJ_XBODY,
                 refname="palm",
             )
     for f in geom.finger_names:

@@ -231,12 +231,13 @@ def load_grip_data(morphology: str) -> dict | None:
     return data
 
 
-def grip_qpos(m: mujoco.MjModel, info: SceneInfo, layout: StickLayout, q_hand: dict[str, float]) -> np.ndarray:
-    """qpos with the arm at ``ARM_KEYFRAME``, the hand at ``q_hand`` (joint name → rad) and both
-    sticks at ``layout`` relative to the palm."""
+def grip_qpos(m: mujoco.MjModel, info: SceneInfo, layout: StickLayout, q_hand: dict[str, float],
+              arm_q: np.ndarray | None = None) -> np.ndarray:
+    """qpos with the arm at ``arm_q`` (default ``ARM_KEYFRAME``), the hand at ``q_hand`` (joint
+    name → rad) and both sticks at ``layout`` relative to the palm."""
     d = mujoco.MjData(m)
     mujoco.mj_resetData(m, d)
-    for (name, _, _), angle in zip(ARM_JOINTS, ARM_KEYFRAME):
+    for (name, _, _), angle in zip(ARM_JOINTS, ARM_KEYFRAME if arm_q is None else arm_q):
         if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0:  # absent in the reduced scene
             d.joint(name).qpos = angle
     for name, angle in q_hand.items():

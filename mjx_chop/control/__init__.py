@@ -1,0 +1,1 @@
+"""Tracking control: chopsticks kinematics, reference maneuvers, the tracking task and PPO."""

@@ -1,0 +1,82 @@
+"""The three reference maneuvers of the grip evaluation (paper §5.4, Fig. basicskill).
+
+Each is one second long: the chopsticks open and close several times while the arm holds a
+static pose that points them in a different direction. In the palm frame the lower stick stays
+at its grip pose and the opening angle follows φ(t) = φ_max · ½ (1 − cos 2π f t) (starts and
+ends closed, ``f`` openings per second). References are sampled at the control rate and padded
+past the end so the policy's look-ahead (SPEC §5: 6 frames at 0.05 s) is always defined.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_chop.control.chopsticks import ChopsticksKinematics, _frame_quat
+from mjx_chop.scene.keyframe import ARM_KEYFRAME
+from mjx_chop.scene.layout import StickLayout
+
+
+@dataclasses.dataclass(frozen=True)
+class Maneuver:
+    """One open-close motion: ``arm_offset`` (7,) rad added to ``ARM_KEYFRAME`` (static arm
+    pose, sets where the sticks point), ``openings_per_s`` f (Hz), ``max_opening`` φ_max (rad)."""
+
+    name: str
+    arm_offset: tuple[float, ...]
+    openings_per_s: float
+    max_opening: float
+
+    def arm_pose(self) -> np.ndarray:
+        return np.asarray(ARM_KEYFRAME) + np.asarray(self.arm_offset)
+
+
+# Three pointing directions: forward-down (the keyframe), turned left with the wrist rolled, and
+# pitched steeply down. Openings of 0.14 rad move the upper tip ~3 cm.
+DEFAULT_MANEUVERS = (
+    Maneuver("forward", (0.0,) * 7, 2.0, 0.14),
+    Maneuver("left", (0.45, 0.0, 0.0, 0.0, -0.5, 0.0, 0.0), 3.0, 0.12),
+    Maneuver("down", (0.0, 0.25, 0.0, 0.0, 0.0, 0.6, 0.0), 2.5, 0.14),
+)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ManeuverReference:
+    """Reference trajectories in the palm frame, stacked over maneuvers (M) and time (T+pad):
+    ``stick_pos`` (M, T+pad, 2, 3) m, ``stick_quat`` (M, T+pad, 2, 4), ``phi`` (M, T+pad) rad,
+    ``tips`` (M, T+pad, 2, 3) m; ``arm_q`` (M, 7) rad, the static arm pose of each."""
+
+    stick_pos: jax.Array
+    stick_quat: jax.Array
+    phi: jax.Array
+    tips: jax.Array
+    arm_q: jax.Array
+
+
+def build_references(layout: StickLayout, maneuvers: tuple[Maneuver, ...] = DEFAULT_MANEUVERS,
+                     ctrl_dt: float = 0.01, duration_s: float = 1.0, pad_steps: int = 31,
+                     kinematics: ChopsticksKinematics | None = None) -> ManeuverReference:
+    """Sample every maneuver at ``ctrl_dt`` for ``duration_s`` (+``pad_steps`` closed frames)."""
+    kin = kinematics or ChopsticksKinematics.from_layout(layout)
+    n = int(round(duration_s / ctrl_dt))
+    t = np.arange(n + pad_steps) * ctrl_dt
+    lower_pos = jnp.asarray(layout.centre(1), jnp.float32)
+    lower_quat = jnp.asarray(_frame_quat(layout.axis[1], np.array([0.0, 0.0, 1.0])), jnp.float32)
+    pos, quat, phis, tips = [], [], [], []
+    for m in maneuvers:
+        phi = m.max_opening * 0.5 * (1.0 - np.cos(2.0 * np.pi * m.openings_per_s * np.minimum(t, duration_s)))
+        phi = jnp.asarray(phi, jnp.float32)
+        lp = jnp.broadcast_to(lower_pos, phi.shape + (3,))
+        lq = jnp.broadcast_to(lower_quat, phi.shape + (4,))
+        p, q = kin.sticks(lp, lq, phi)
+        pos.append(p)
+        quat.append(q)
+        phis.append(phi)
+        tips.append(kin.tips(lp, lq, phi))
+    return ManeuverReference(
+        stick_pos=jnp.stack(pos), stick_quat=jnp.stack(quat), phi=jnp.stack(phis), tips=jnp.stack(tips),
+        arm_q=jnp.asarray(np.stack([m.arm_pose() for m in maneuvers]), jnp.float32),
+    )

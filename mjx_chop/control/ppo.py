@@ -1,0 +1,318 @@
+"""PPO for the tracking task, arranged as pure functions (purejaxrl shape) on Brax's pieces.
+
+``make_train(env, config)`` returns a ``Trainer`` whose functions are pure and jittable:
+
+* ``init(key, grip) -> TrainState``
+* ``run_epochs(state, grip) -> (state, metrics)`` — ``config.epochs_per_call`` epochs in one scan
+  (the host loop between calls prints progress; one compile serves every call and every grip);
+* ``train(key, grip) -> (params, metrics)`` — the whole budget in one program;
+* ``evaluate(params, normalizer, grip) -> EvalResult`` — deterministic rollouts of every maneuver.
+
+All of them vmap over a batch of grips (BO candidates trained together). Networks, the GAE and
+the PPO loss are Brax's (``brax.training.agents.ppo``); the policy is a Gaussian whose standard
+deviation is not learned but scheduled, σ linear from ``sigma_start`` to ``sigma_end`` over
+``sigma_decay_steps`` env steps (paper §7: 0.1 → 0.01 over 5e7), as a masked parameter.
+
+Each epoch collects ``num_envs × unroll_length`` transitions (auto-reset on done), then makes
+``updates_per_epoch`` passes over them in minibatches of ``minibatch_size`` transitions, cut into
+contiguous segments of ``segment_length`` steps for the GAE (bootstrapped at segment ends).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import flax
+import jax
+import jax.numpy as jnp
+import optax
+from brax.training import types as brax_types
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import losses as ppo_losses, networks as ppo_networks
+
+from mjx_chop.control.tracking import Grip, TrackingEnv
+from mjx_chop.errors import ConfigError, unknown
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO settings. ``paper_budget()`` / ``cpu_budget()`` give the two named budgets.
+
+    "Both networks are updated 10 times in each epoch with a mini-batch size of 256" (paper §7)
+    is read as 10 passes over the epoch's samples in minibatches of 256.
+    """
+
+    num_envs: int = 32
+    unroll_length: int = 320  # steps per env per epoch: 32 × 320 ≈ 1e4 samples
+    num_epochs: int = 500
+    epochs_per_call: int = 10  # epochs per jitted call (progress granularity)
+    segment_length: int = 16  # GAE segment (steps)
+    minibatch_size: int = 256  # transitions
+    updates_per_epoch: int = 10  # passes over the epoch's samples
+    hidden: tuple[int, ...] = (256, 256)
+    discount: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    lr_policy: float = 3e-5
+    lr_value: float = 3e-4
+    sigma_start: float = 0.1
+    sigma_end: float = 0.01
+    sigma_decay_steps: float = 5e7
+    entropy_cost: float = 0.0  # σ is scheduled, so an entropy bonus has nothing to act on
+    vf_coefficient: float = 0.5
+    reward_scaling: float = 1.0
+    max_grad_norm: float = 1.0
+    normalize_observations: bool = True
+    initial_mean_scale: float = 1e-4  # variance scale of the policy-mean layer's initial weights
+
+    @property
+    def samples_per_epoch(self) -> int:
+        return self.num_envs * self.unroll_length
+
+    @property
+    def total_steps(self) -> int:
+        return self.samples_per_epoch * self.num_epochs
+
+    def validate(self) -> None:
+        for name in ("num_envs", "unroll_length", "num_epochs", "epochs_per_call", "segment_length",
+                     "minibatch_size", "updates_per_epoch"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if self.unroll_length % self.segment_length:
+            raise ConfigError(f"unroll_length={self.unroll_length} is not a multiple of segment_length="
+                              f"{self.segment_length}")
+        if self.minibatch_size % self.segment_length:
+            raise ConfigError(f"minibatch_size={self.minibatch_size} is not a multiple of segment_length="
+                              f"{self.segment_length}")
+        if self.samples_per_epoch % self.minibatch_size:
+            raise ConfigError(f"num_envs × unroll_length = {self.samples_per_epoch} is not a multiple of "
+                              f"minibatch_size={self.minibatch_size}")
+        if self.num_epochs % self.epochs_per_call:
+            raise ConfigError(f"num_epochs={self.num_epochs} is not a multiple of epochs_per_call="
+                              f"{self.epochs_per_call}")
+
+
+def paper_budget(**changes: Any) -> PPOConfig:
+    """SPEC §5 / paper §7: 32 envs, ~1e4 samples per epoch, 500 epochs, σ 0.1 → 0.01."""
+    return dataclasses.replace(PPOConfig(), **changes)
+
+
+def cpu_budget(**changes: Any) -> PPOConfig:
+    """Finishes in about a minute per grip on a 2-core CPU and still learns: 64 epochs of 1024
+    samples, larger learning rates, σ 0.1 → 0.03 over the run."""
+    base = PPOConfig(num_envs=32, unroll_length=32, num_epochs=64, epochs_per_call=8, minibatch_size=256,
+                     updates_per_epoch=4, lr_policy=3e-4, lr_value=1e-3, sigma_start=0.1, sigma_end=0.03,
+                     sigma_decay_steps=32 * 32 * 64)
+    return dataclasses.replace(base, **changes)
+
+
+BUDGETS: dict[str, Callable[..., PPOConfig]] = {"cpu": cpu_budget, "paper": paper_budget}
+
+
+def budget(name: str, **changes: Any) -> PPOConfig:
+    if name not in BUDGETS:
+        raise unknown("budget", name, tuple(BUDGETS))
+    return BUDGETS[name](**changes)
+
+
+@flax.struct.dataclass
+class TrainState:
+    params: ppo_losses.PPONetworkParams
+    opt_state: Any
+    normalizer: running_statistics.RunningStatisticsState
+    env_state: Any  # batched brax State (num_envs,)
+    first_states: Any  # the M maneuvers' start states (for auto-reset)
+    key: jax.Array
+    env_steps: jax.Array
+    epoch: jax.Array
+
+
+class EvalResult(NamedTuple):
+    """``score``: mean over maneuvers of (Σ reward until done) / episode_steps; ``per_maneuver``
+    (M,); ``survived`` (M,) steps before done; ``terms`` mean reward terms (M,) each;
+    ``qpos`` (M, T, nq) for playback."""
+
+    score: jax.Array
+    per_maneuver: jax.Array
+    survived: jax.Array
+    terms: dict[str, jax.Array]
+    qpos: jax.Array
+
+
+class Trainer(NamedTuple):
+    config: PPOConfig
+    network: ppo_networks.PPONetworks
+    init: Callable
+    run_epochs: Callable
+    train: Callable
+    evaluate: Callable
+    policy_mean: Callable
+
+
+def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
+    config.validate()
+    c = config
+    obs_size, act_size = env.observation_size, env.action_size
+    normalize = running_statistics.normalize if c.normalize_observations else (lambda x, _: x)
+    network = ppo_networks.make_ppo_networks(
+        obs_size, act_size, preprocess_observations_fn=normalize,
+        policy_hidden_layer_sizes=c.hidden, value_hidden_layer_sizes=c.hidden, activation=jax.nn.relu,
+        distribution_type="normal", noise_std_type="scalar", init_noise_std=c.sigma_start,
+        # A near-zero initial mean: the untrained policy holds the grip pose instead of kicking it.
+        mean_kernel_init_fn=jax.nn.initializers.variance_scaling,
+        mean_kernel_init_kwargs={"scale": c.initial_mean_scale, "mode": "fan_in", "distribution": "uniform"},
+    )
+    dist = network.parametric_action_distribution
+
+    def labels(params: ppo_losses.PPONetworkParams) -> ppo_losses.PPONetworkParams:
+        pol = jax.tree_util.tree_map_with_path(
+            lambda path, _: "fixed" if any("std_param" in str(p) for p in path) else "policy", params.policy)
+        val = jax.tree.map(lambda _: "value", params.value)
+        return ppo_losses.PPONetworkParams(policy=pol, value=val)
+
+    optimizer = optax.chain(
+        optax.clip_by_global_norm(c.max_grad_norm),
+        optax.multi_transform({"policy": optax.adam(c.lr_policy), "value": optax.adam(c.lr_value),
+                               "fixed": optax.set_to_zero()}, labels),
+    )
+    v_reset = jax.vmap(env.reset, in_axes=(0, None, 0))
+    v_step = jax.vmap(env.step, in_axes=(0, 0, None))
+
+    def sigma_at(steps: jax.Array) -> jax.Array:
+        frac = jnp.clip(steps / c.sigma_decay_steps, 0.0, 1.0)
+        return c.sigma_start + frac * (c.sigma_end - c.sigma_start)
+
+    def with_sigma(params: ppo_losses.PPONetworkParams, sigma: jax.Array) -> ppo_losses.PPONetworkParams:
+        def set_std(path, leaf):
+            return jnp.full_like(leaf, sigma) if any("std_param" in str(p) for p in path) else leaf
+        return params.replace(policy=jax.tree_util.tree_map_with_path(set_std, params.policy))
+
+    def init(key: jax.Array, grip: Grip) -> TrainState:
+        k_pol, k_val, k_env, k_state = jax.random.split(key, 4)
+        params = ppo_losses.PPONetworkParams(policy=network.policy_network.init(k_pol),
+                                             value=network.value_network.init(k_val))
+        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
+        m = env.n_maneuvers
+        first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m))
+        which = jax.random.randint(k_env, (c.num_envs,), 0, m)
+        env_state = jax.tree.map(lambda a: a[which], first)
+        return TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
+                          env_state=env_state, first_states=first, key=k_state,
+                          env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32))
+
+    def unroll(ts: TrainState, grip: Grip, params, key: jax.Array):
+        def one(carry, k):
+            state = carry
+            k_act, k_reset = jax.random.split(k)
+            logits = network.policy_network.apply(ts.normalizer, params.policy, state.obs)
+            raw = dist.sample_no_postprocessing(logits, k_act)
+            log_prob = dist.log_prob(logits, raw)
+            nxt = v_step(state, raw, grip)
+            transition = brax_types.Transition(
+                observation=state.obs, action=raw, reward=nxt.reward, discount=1.0 - nxt.done,
+                next_observation=nxt.obs,
+                extras={"policy_extras": {"log_prob": log_prob, "raw_action": raw, "distribution_params": logits},
+                        "state_extras": {"truncation": nxt.info["truncation"]}},
+            )
+            which = jax.random.randint(k_reset, (c.num_envs,), 0, env.n_maneuvers)
+            fresh = jax.tree.map(lambda a: a[which], ts.first_states)
+            done = nxt.done > 0
+            state = jax.tree.map(lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n),
+                                 fresh, nxt)
+            info = {"reward": nxt.reward, "done": nxt.done, "lost": nxt.metrics["lost"],
+                    "r_hand": nxt.metrics["r_hand"], "r_chop": nxt.metrics["r_chop"],
+                    "r_contact": nxt.metrics["r_contact"], "unstable": nxt.metrics["unstable"]}
+            return state, (transition, info)
+
+        state, (data, info) = jax.lax.scan(one, ts.env_state, jax.random.split(key, c.unroll_length))
+        return state, data, info  # data leaves: (T, num_envs, ...)
+
+    def loss_fn(params, normalizer, data, key):
+        return ppo_losses.compute_ppo_loss(
+            params, normalizer, data, key, network, entropy_cost=c.entropy_cost, discounting=c.discount,
+            reward_scaling=c.reward_scaling, gae_lambda=c.gae_lambda, clipping_epsilon=c.clip,
+            normalize_advantage=True, vf_coefficient=c.vf_coefficient,
+        )
+
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+    n_seg = c.unroll_length // c.segment_length
+    seg_per_mb = c.minibatch_size // c.segment_length
+    n_mb = (c.num_envs * n_seg) // seg_per_mb
+
+    def epoch(ts: TrainState, grip: Grip):
+        key, k_unroll, k_sgd = jax.random.split(ts.key, 3)
+        params = with_sigma(ts.params, sigma_at(ts.env_steps))
+        env_state, data, info = unroll(ts, grip, params, k_unroll)
+        normalizer = ts.normalizer
+        if c.normalize_observations:
+            normalizer = running_statistics.update(normalizer, data.observation)
+        # (T, E, ...) → segments (E·n_seg, segment_length, ...)
+        def to_segments(a):
+            a = jnp.swapaxes(a, 0, 1)  # (E, T, ...)
+            return a.reshape((c.num_envs * n_seg, c.segment_length) + a.shape[2:])
+        segments = jax.tree.map(to_segments, data)
+
+        def sgd_pass(carry, k):
+            params, opt_state = carry
+            k_perm, k_loss = jax.random.split(k)
+            perm = jax.random.permutation(k_perm, c.num_envs * n_seg)
+            shuffled = jax.tree.map(lambda a: a[perm].reshape((n_mb, seg_per_mb) + a.shape[1:]), segments)
+
+            def minibatch(carry, xs):
+                params, opt_state = carry
+                mb, kk = xs
+                (_, metrics), grads = grad_fn(params, normalizer, mb, kk)
+                updates, opt_state = optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), metrics
+
+            (params, opt_state), metrics = jax.lax.scan(minibatch, (params, opt_state),
+                                                        (shuffled, jax.random.split(k_loss, n_mb)))
+            return (params, opt_state), metrics
+
+        (params, opt_state), loss_metrics = jax.lax.scan(sgd_pass, (params, ts.opt_state),
+                                                         jax.random.split(k_sgd, c.updates_per_epoch))
+        steps = ts.env_steps + c.samples_per_epoch
+        metrics = {k: jnp.mean(v) for k, v in info.items()}
+        metrics |= {k: jnp.mean(loss_metrics[k]) for k in ("policy_loss", "v_loss", "kl_mean")}
+        metrics |= {"sigma": sigma_at(ts.env_steps), "env_steps": steps,
+                    "episodes": jnp.sum(info["done"])}
+        ts = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
+                        key=key, env_steps=steps, epoch=ts.epoch + 1)
+        return ts, metrics
+
+    def run_epochs(ts: TrainState, grip: Grip):
+        return jax.lax.scan(lambda s, _: epoch(s, grip), ts, None, length=c.epochs_per_call)
+
+    def train(key: jax.Array, grip: Grip):
+        ts = init(key, grip)
+        ts, metrics = jax.lax.scan(lambda s, _: epoch(s, grip), ts, None, length=c.num_epochs)
+        return (ts.normalizer, ts.params), metrics
+
+    def policy_mean(normalizer, params, obs):
+        mean, _ = network.policy_network.apply(normalizer, params.policy, obs)
+        return mean
+
+    def evaluate(normalizer, params, grip: Grip) -> EvalResult:
+        m = env.n_maneuvers
+        start = v_reset(jax.random.split(jax.random.key(0), m), grip, jnp.arange(m))
+
+        def one(carry, _):
+            state, alive, total = carry
+            action = policy_mean(normalizer, params, state.obs)
+            nxt = v_step(state, action, grip)
+            reward = nxt.reward * alive
+            terms = {k: nxt.metrics[k] * alive for k in ("r_hand", "r_chop", "r_contact")}
+            alive_next = alive * (1.0 - nxt.done * (1.0 - nxt.info["truncation"]))
+            return (nxt, alive_next, total + reward), (nxt.pipeline_state.qpos, alive, terms)
+
+        (_, _, total), (qpos, alive, terms) = jax.lax.scan(
+            one, (start, jnp.ones(m), jnp.zeros(m)), None, length=env.config.episode_steps)
+        per = total / env.config.episode_steps
+        survived = jnp.sum(alive, axis=0)
+        terms = {k: jnp.sum(v, axis=0) / jnp.maximum(survived, 1.0) for k, v in terms.items()}
+        return EvalResult(score=jnp.mean(per), per_maneuver=per, survived=survived, terms=terms,
+                          qpos=jnp.swapaxes(qpos, 0, 1))
+
+    return Trainer(config=c, network=network, init=init, run_epochs=run_epochs, train=train,
+                   evaluate=evaluate, policy_mean=policy_mean)
+

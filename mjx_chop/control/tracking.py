@@ -1,0 +1,314 @@
+"""The tracking task of the grip evaluation: follow an open-close maneuver with a candidate grip.
+
+Paper §4 and Appendix A (SPEC §5), without the object terms. ``TrackingEnv`` holds static
+structure; ``reset(key, grip)`` and ``step(state, action, grip)`` are pure and take the
+candidate grip as data (a ``Grip`` pytree), so one compiled program trains any grip and vmaps
+over a batch of them.
+
+* Action a (n_hand,) ∈ [-1, 1]: δq (rad, × ``action_scale``) added to the hand's PD targets q*
+  (the IK pose plus the fingertip press), clipped to the joint ranges. The arm's servos hold the
+  maneuver's static pose (paper §5.1: the arm is static in this stage).
+* Reward r = exp(r_hand + r_chop + r_contact) with r_hand = −w_hand ‖q_hand − q̃_hand‖,
+  r_chop = −w_pos Σ_i ‖p_i − p̃_i‖ − w_rot Σ_i Θ(o_i, õ_i), r_contact = −w_contact Σ_i d_i
+  (d_i: distance of touching fingertip i to its desired contact point on its stick).
+* Done when the grip is lost (a stick centre ``lost_grip_distance`` from its reference or a
+  stick axis ``lost_grip_angle`` off), the physics is unstable, or at the episode's end
+  (``info["truncation"]`` = 1 then, for bootstrapping).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env as BraxEnv, State
+
+from mjx_chop.control.chopsticks import quat_angle, quat_conj, quat_rotate
+from mjx_chop.control.maneuvers import DEFAULT_MANEUVERS, Maneuver, ManeuverReference, build_references
+from mjx_chop.errors import ConfigError
+from mjx_chop.grip.geometry import HandKinematics, closest_on_segment
+from mjx_chop.scene import SceneConfig, build_spec_with_key
+from mjx_chop.scene.builder import STICK_NAMES
+from mjx_chop.scene.layout import default_stick_layout
+from mjx_chop.sim.env import ChopsticksEnv, EnvConfig, _bcast, _finite
+
+
+def maneuver_scene() -> SceneConfig:
+    """Arm + hand + sticks, no table and no objects (the grip evaluation has none)."""
+    return SceneConfig(table=False, objects=(), contact_set="tips")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingConfig:
+    """Everything that changes the tracking task. Weights and thresholds from SPEC §5."""
+
+    scene: SceneConfig = dataclasses.field(default_factory=maneuver_scene)
+    impl: str | None = None  # None → default_impl(): native on CPU, MJX on GPU
+    nthread: int | None = None
+    maneuvers: tuple[Maneuver, ...] = DEFAULT_MANEUVERS
+    episode_steps: int = 100  # control steps (1 s at 100 Hz)
+    lookahead_frames: int = 6  # planned frames in the observation
+    lookahead_stride: int = 5  # control steps between them (0.05 s)
+    action_scale: float = 0.2  # rad of δq per unit action (σ 0.1 → 0.02 rad of exploration)
+    w_hand: float = 10.0
+    w_chop_pos: float = 40.0  # per m
+    w_chop_rot: float = 10.0  # per rad
+    w_contact: float = 10.0  # per m
+    lost_grip_distance: float = 0.04  # m, stick centre from its reference
+    lost_grip_angle: float = 0.5  # rad, stick orientation from its reference
+    max_qvel: float = 200.0
+    touch_scale: float = 0.1  # observation scale of touch forces (1/N)
+    press: float = 0.003  # m the PD targets push each touching fingertip into its stick
+    settle_grip: bool = True  # True: start from the grip settled passively (weld + soft release)
+    # in native MuJoCo; False: start from the IK pose itself, the policy has to establish the grip
+
+    def validate(self) -> None:
+        self.scene.validate()
+        if self.episode_steps < 1:
+            raise ConfigError(f"episode_steps={self.episode_steps} must be ≥ 1")
+        if not self.maneuvers:
+            raise ConfigError("maneuvers is empty; give at least one Maneuver")
+        for name in ("lookahead_frames", "lookahead_stride"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["scene"] = self.scene.to_dict()
+        return d
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Grip:
+    """A candidate grip as data. M maneuvers, F fingers.
+
+    ``init_qpos`` (M, nq): settled start state of each maneuver; ``ctrl_base`` (M, nu): PD
+    targets q* (rad); ``q_hand_ref`` (n_hand,): the IK pose q̃_hand (rad);
+    ``contact_local`` (F, 3): desired contact point of each finger in its stick's frame (m);
+    ``contact_stick`` (F,) int: 0 = upper, 1 = lower; ``contact_mask`` (F,): 1 where touching.
+    """
+
+    init_qpos: jax.Array
+    ctrl_base: jax.Array
+    q_hand_ref: jax.Array
+    contact_local: jax.Array
+    contact_stick: jax.Array
+    contact_mask: jax.Array
+
+
+class TrackingEnv:
+    """Host-side structure of the tracking task (model, indices, references)."""
+
+    def __init__(self, config: TrackingConfig = TrackingConfig()):
+        config.validate()
+        self.config = config
+        self.base = ChopsticksEnv(EnvConfig(scene=config.scene, impl=config.impl, nthread=config.nthread,
+                                            max_qvel=config.max_qvel))
+        self.mj_model, self.info = self.base.mj_model, self.base.scene_info
+        self.impl = self.base.impl
+        self.layout = default_stick_layout(self.info)
+        self.references: ManeuverReference = build_references(
+            self.layout, config.maneuvers, config.scene.ctrl_dt, config.episode_steps * config.scene.ctrl_dt,
+            pad_steps=config.lookahead_frames * config.lookahead_stride + 1,
+        )
+        self.kin = HandKinematics.from_model(self.mj_model, self.info)
+        fingers = self.info.hand.finger_names
+        self.tip_capsules = np.array([self.kin.capsules.index(f"{f}_distal_capsule") for f in fingers])
+        self.n_maneuvers = len(config.maneuvers)
+        self.n_fingers = len(fingers)
+        m = self.mj_model
+        self.arm_qadr = np.asarray([m.jnt_qposadr[m.joint(j).id] for j in self.info.arm_joints], np.int32)
+        self._half = float(config.scene.stick_half_length)
+        hand = set(m.joint(j).id for j in self.info.hand_joints)
+        self.hand_actuators = np.asarray([a for a in range(m.nu) if int(m.actuator_trnid[a, 0]) in hand], np.int32)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def action_size(self) -> int:
+        return len(self.hand_actuators)
+
+    @property
+    def observation_size(self) -> int:
+        c = self.config
+        nj = len(self.base.joint_qadr)
+        return 2 * nj + 26 + 2 * self.n_fingers + c.lookahead_frames * 14 + 1 + self.n_maneuvers
+
+    # ------------------------------------------------------------------ pure pieces
+    def _sticks(self, p) -> tuple[jax.Array, jax.Array]:
+        pos = jnp.stack([self.base.sensor(p, f"{s}_pos") for s in STICK_NAMES], axis=-2)
+        quat = jnp.stack([self.base.sensor(p, f"{s}_quat") for s in STICK_NAMES], axis=-2)
+        return pos, quat
+
+    def contact_distances(self, p, grip: Grip) -> jax.Array:
+        """(F,) distance (m) of each fingertip capsule surface to its desired contact point
+        (0 for non-touching fingers)."""
+        q_hand = p.qpos[self.base.hand_qadr]
+        a, b = self.kin.capsule_segments(q_hand)
+        tip = jnp.asarray(self.tip_capsules)
+        pos, quat = self._sticks(p)
+        sp, sq = pos[grip.contact_stick], quat[grip.contact_stick]
+        target = sp + quat_rotate(sq, grip.contact_local)
+        c = closest_on_segment(target, a[tip], b[tip])
+        dist = jnp.abs(jnp.linalg.norm(target - c, axis=-1) - jnp.asarray(self.kin.cap_radius)[tip])
+        return dist * grip.contact_mask
+
+    def _reference(self, maneuver: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+        r = self.references
+        return r.stick_pos[maneuver, t], r.stick_quat[maneuver, t]
+
+    def _terms(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array) -> dict[str, jax.Array]:
+        c = self.config
+        pos, quat = self._sticks(p)
+        ref_pos, ref_quat = self._reference(maneuver, t)
+        pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
+        rot_err = quat_angle(quat, ref_quat)
+        hand_err = jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref)
+        d = self.contact_distances(p, grip)
+        r_hand = -c.w_hand * hand_err
+        r_chop = -c.w_chop_pos * jnp.sum(pos_err) - c.w_chop_rot * jnp.sum(rot_err)
+        r_contact = -c.w_contact * jnp.sum(d)
+        lost = jnp.any(pos_err > c.lost_grip_distance) | jnp.any(rot_err > c.lost_grip_angle)
+        return {"r_hand": r_hand, "r_chop": r_chop, "r_contact": r_contact, "stick_pos_error": jnp.sum(pos_err),
+                "stick_rot_error": jnp.sum(rot_err), "contact_distance": jnp.sum(d), "lost": lost.astype(jnp.float32),
+                "_d": d}
+
+    def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array) -> jax.Array:
+        c = self.config
+        q = p.qpos[self.base.joint_qadr]
+        q_ref = jnp.concatenate([self.references.arm_q[maneuver], grip.q_hand_ref])
+        parts = [q - q_ref, p.qvel[self.base.joint_dofadr] * 0.1]
+        for s in STICK_NAMES:
+            for k in ("pos", "quat", "linvel", "angvel"):
+                parts.append(self.base.sensor(p, f"{s}_{k}"))
+        parts.append(d * 100.0)
+        parts.append(jnp.stack([self.base.sensor(p, f"{f}_touch")[0] for f in self.info.hand.finger_names])
+                     * c.touch_scale)
+        future = t + c.lookahead_stride * (1 + jnp.arange(c.lookahead_frames))
+        fp, fq = self._reference(maneuver, future)
+        parts += [fp.reshape(-1), fq.reshape(-1)]
+        parts.append(jnp.reshape(t / c.episode_steps, (1,)))
+        parts.append(jax.nn.one_hot(maneuver, self.n_maneuvers))
+        return jnp.concatenate(parts).astype(jnp.float32)
+
+    # ------------------------------------------------------------------ env API
+    def reset(self, key: jax.Array, grip: Grip, maneuver: jax.Array | None = None) -> State:
+        """Start of a maneuver (uniform over the M maneuvers unless given). Pure; vmap over keys."""
+        if maneuver is None:
+            maneuver = jax.random.randint(key, (), 0, self.n_maneuvers)
+        maneuver = jnp.asarray(maneuver, jnp.int32)
+        qpos = grip.init_qpos[maneuver]
+        ctrl = grip.ctrl_base[maneuver]
+        physics = self.base.backend.init(qpos, jnp.zeros(self.mj_model.nv, qpos.dtype), ctrl)
+        t = jnp.zeros((), jnp.int32)
+        terms = self._terms(physics, grip, maneuver, t)
+        d = terms.pop("_d")
+        zero = jnp.zeros(())
+        metrics = {k: zero for k in terms} | {"unstable": zero}
+        return State(
+            pipeline_state=physics,
+            obs=self._observe(physics, grip, maneuver, t, d),
+            reward=zero,
+            done=zero,
+            metrics=metrics,
+            info={"t": t, "maneuver": maneuver, "truncation": zero},
+        )
+
+    def ctrl(self, action: jax.Array, grip: Grip, maneuver: jax.Array) -> jax.Array:
+        a = jnp.clip(action, -1.0, 1.0) * self.config.action_scale
+        target = grip.ctrl_base[maneuver].at[self.hand_actuators].add(a)
+        return jnp.clip(target, self.base._ctrl_lo, self.base._ctrl_hi)
+
+    def step(self, state: State, action: jax.Array, grip: Grip) -> State:
+        maneuver, t = state.info["maneuver"], state.info["t"] + 1
+        new = self.base.backend.step(state.pipeline_state, self.ctrl(action, grip, maneuver))
+        ok = _finite(new) & (jnp.max(jnp.abs(new.qvel), axis=-1) < self.config.max_qvel)
+        physics = jax.tree.map(lambda a, b: jnp.where(_bcast(ok, a), a, b), new, state.pipeline_state)
+        terms = self._terms(physics, grip, maneuver, t)
+        d = terms.pop("_d")
+        reward = jnp.where(ok, jnp.exp(terms["r_hand"] + terms["r_chop"] + terms["r_contact"]), 0.0)
+        failed = jnp.logical_not(ok) | (terms["lost"] > 0)
+        truncated = jnp.logical_and(t >= self.config.episode_steps, jnp.logical_not(failed))
+        done = failed | truncated
+        metrics = terms | {"unstable": jnp.logical_not(ok).astype(jnp.float32)}
+        return state.replace(
+            pipeline_state=physics,
+            obs=self._observe(physics, grip, maneuver, jnp.minimum(t, self.config.episode_steps), d),
+            reward=reward,
+            done=done.astype(jnp.float32),
+            metrics=metrics,
+            info={"t": t, "maneuver": maneuver, "truncation": truncated.astype(jnp.float32)},
+        )
+
+
+class BraxTrackingEnv(BraxEnv):
+    """The tracking task with one fixed grip behind Brax's ``Env`` interface (for stock
+    ``brax.training.agents.ppo.train``). Episode ends are reported through ``done``; wrap with
+    Brax's ``EpisodeWrapper``/``AutoResetWrapper`` as usual."""
+
+    def __init__(self, env: TrackingEnv, grip: Grip):
+        self.env, self.grip = env, grip
+
+    def reset(self, rng: jax.Array) -> State:
+        return self.env.reset(rng, self.grip)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        return self.env.step(state, action, self.grip)
+
+    @property
+    def observation_size(self) -> int:
+        return self.env.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.env.action_size
+
+    @property
+    def backend(self) -> str:
+        return "mjx" if self.env.impl != "c" else "mujoco"
+
+
+# ---------------------------------------------------------------------------------- grips
+def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: np.ndarray) -> Grip:
+    """Host-side: turn an IK solution into a ``Grip``. For each maneuver the arm is set to its
+    static pose, the hand to ``q_hand`` (PD targets: plus the fingertip press), the sticks to the
+    grip layout; with ``settle_grip`` the grip is then settled in native MuJoCo the way the
+    scene keyframe is (weld, soft release).
+
+    ``contact_points_palm`` (F, 3): the IK's target contact points p_i(x) in the palm frame.
+    """
+    from mjx_chop.scene.keyframe import grip_qpos, press_targets, soft_release
+
+    spec, info = build_spec_with_key(env.config.scene)
+    m = env.mj_model
+    q_named = dict(zip(info.hand_joints, map(float, q_hand)))
+    init, ctrl_base = [], []
+    for arm_q in np.asarray(env.references.arm_q):
+        qpos = grip_qpos(m, info, env.layout, q_named, arm_q=arm_q)
+        ctrl = press_targets(m, info, qpos, style.contacts, env.config.press)
+        init.append(soft_release(spec, qpos, ctrl) if env.config.settle_grip else qpos)
+        ctrl_base.append(ctrl)
+    from mjx_chop.control.chopsticks import _frame_quat
+
+    contacts = np.asarray(style.contacts)
+    stick = np.maximum(contacts - 1, 0)
+    local = np.zeros((len(contacts), 3))
+    for i, k in enumerate(stick):
+        qk = _frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0]))
+        local[i] = np.asarray(quat_rotate(quat_conj(jnp.asarray(qk)), jnp.asarray(contact_points_palm[i] - env.layout.centre(k))))
+    f32 = jnp.float32
+    return Grip(
+        init_qpos=jnp.asarray(np.stack(init), f32),
+        ctrl_base=jnp.asarray(np.stack(ctrl_base), f32),
+        q_hand_ref=jnp.asarray(q_hand, f32),
+        contact_local=jnp.asarray(local, f32),
+        contact_stick=jnp.asarray(stick, jnp.int32),
+        contact_mask=jnp.asarray(contacts > 0, f32),
+    )
+
+
+def stack_grips(grips: list[Grip]) -> Grip:
+    """Batch grips along a new leading axis (for vmapped training)."""
+    return jax.tree.map(lambda *a: jnp.stack(a), *grips)
+
