@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render styles pose poses bench bench-sim bench-ik clean
+.PHONY: install demo test models render styles pose poses grip grip-all bench bench-sim bench-ik bench-train clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -36,13 +36,24 @@ pose: $(STAMP)
 poses: $(STAMP)
 	$(BIN)/mjx-chop poses
 
+BUDGET ?= cpu
+SEED ?= 0
+grip: $(STAMP)
+	$(BIN)/mjx-chop grip $(STYLE) --budget $(BUDGET) --seed $(SEED)
+
+grip-all: $(STAMP)
+	$(BIN)/mjx-chop grip-all --budget $(BUDGET) --seed $(SEED)
+
+bench-train: $(STAMP)
+	$(BIN)/mjx-chop bench-train
+
 bench-ik: $(STAMP)
 	$(BIN)/mjx-chop bench-ik
 
 bench-sim: $(STAMP)
 	$(BIN)/mjx-chop bench-sim
 
-bench: bench-sim bench-ik
+bench: bench-sim bench-ik bench-train
 
 clean:
 	rm -rf $(VENV) .pytest_cache

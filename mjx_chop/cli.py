@@ -274,6 +274,71 @@ def cmd_bench_ik(args: argparse.Namespace) -> int:
     return 0
 
 
+def _grip_config(args: argparse.Namespace, style: str):
+    import dataclasses
+
+    from mjx_chop.control.ppo import budget
+    from mjx_chop.control.tracking import TrackingConfig
+    from mjx_chop.grip.bo import BOConfig
+    from mjx_chop.grip.optimize import make_run_config
+
+    if args.evals is not None and args.evals < 1:
+        raise ConfigError(f"--evals={args.evals} must be ≥ 1")
+    if args.batch < 1:
+        raise ConfigError(f"--batch={args.batch} must be ≥ 1")
+    bo = BOConfig(batch=args.batch, **({"max_evals": args.evals} if args.evals is not None else {}))
+    ppo = budget(args.budget)
+    if args.epochs is not None:
+        ppo = dataclasses.replace(ppo, num_epochs=args.epochs)
+    return make_run_config(style, args.budget, args.seed, bo=bo, ppo=ppo, tracking=TrackingConfig(impl=args.impl))
+
+
+def cmd_grip(args: argparse.Namespace) -> int:
+    """BO over contact positions, PPO on the open-close maneuvers as the evaluation."""
+    import mjx_chop
+    from mjx_chop.grip.optimize import run_dir_name, run_grip
+    from mjx_chop.grip.styles import parse_style
+
+    mjx_chop.enable_compilation_cache()
+    cfg = _grip_config(args, args.style)
+    out = os.path.join(args.out, run_dir_name(parse_style(cfg.style)))
+    t = time.perf_counter()
+    history = run_grip(cfg, out, overwrite=args.overwrite)
+    best = max(history, key=lambda h: h["score"])
+    print(f"style ({cfg.style}): best score {best['score']:.5f} at evaluation {best['k']}; "
+          f"{len(history)} evaluations; wall {time.perf_counter() - t:.0f} s; results in {out}/")
+    return 0
+
+
+def cmd_grip_all(args: argparse.Namespace) -> int:
+    """Every valid style of the hand, then the comparison of normalized returns."""
+    import mjx_chop
+    from mjx_chop.grip.optimize import GripPipeline, compare_styles, run_dir_name, run_grip
+    from mjx_chop.grip.styles import enumerate_styles, parse_style
+
+    mjx_chop.enable_compilation_cache()
+    styles = [parse_style(s) for s in args.styles.split(";")] if args.styles else enumerate_styles(5)
+    results, pipe = {}, None
+    for st in styles:
+        cfg = _grip_config(args, ",".join(map(str, st.contacts)))
+        pipe = pipe or GripPipeline(cfg.tracking, cfg.resolved_ppo(), cfg.bo.batch)
+        print(f"=== style ({cfg.style}) {st.name or ''}")
+        results[cfg.style] = run_grip(cfg, os.path.join(args.out, run_dir_name(st)), overwrite=args.overwrite,
+                                      pipeline=pipe)
+    rows = compare_styles(results, os.path.join(args.out, "comparison.png"), os.path.join(args.out, "comparison.csv"),
+                          cfg.resolved_ppo().samples_per_epoch)
+    for s, score, norm in rows:
+        print(f"{s:>10}  best score {score:.5f}  normalized {norm:.3f}")
+    return 0
+
+
+def cmd_bench_train(args: argparse.Namespace) -> int:
+    from mjx_chop.bench import train as bench_train
+
+    bench_train.run(args.impl, args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -318,6 +383,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "demo_grip.png"))
     s.set_defaults(fn=cmd_demo)
+    for name, helptext in (("grip", "optimize one style's grip: BO over x, PPO evaluations (paper Alg. 1)"),
+                           ("grip-all", "every style (or --styles), then the comparison plot")):
+        s = sub.add_parser(name, help=helptext)
+        if name == "grip":
+            s.add_argument("style", nargs="?", default="standard", help="'1,1,1,2,0', '11120' or a name")
+        else:
+            s.add_argument("--styles", default=None, help="';'-separated styles (default: all 17)")
+        s.add_argument("--budget", default="cpu", help="cpu (minutes here) or paper (SPEC §5, for a GPU)")
+        s.add_argument("--seed", default="0", help="integer seed")
+        s.add_argument("--evals", type=int, default=None, help="BO evaluations (default 10)")
+        s.add_argument("--batch", type=int, default=1, help="candidates trained together per BO round")
+        s.add_argument("--epochs", type=int, default=None, help="override the budget's PPO epochs")
+        s.add_argument("--impl", default=None, help="physics backend: c, jax or warp (default: c on CPU)")
+        s.add_argument("--out", default=os.path.join("runs", "grip"))
+        s.add_argument("--overwrite", action="store_true", help="replace an existing run instead of resuming")
+        s.set_defaults(fn=cmd_grip if name == "grip" else cmd_grip_all)
+    s = sub.add_parser("bench-train", help="trainer samples/s vs raw env steps/s at the same batch")
+    s.add_argument("--impl", default="c", help="comma list of backends")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_train.json"))
+    s.set_defaults(fn=cmd_bench_train)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")

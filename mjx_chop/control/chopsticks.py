@@ -97,24 +97,32 @@ class ChopsticksKinematics:
 
     @classmethod
     def from_layout(cls, layout: StickLayout, pivot_from_rear: float = 0.06) -> "ChopsticksKinematics":
-        """``pivot_from_rear``: distance (m) from the upper stick's rear end to the pivot."""
+        """From the grip layout. ``pivot_from_rear``: m from the upper stick's rear end to the pivot."""
         up = np.array([0.0, 0.0, 1.0])
-        quats = [_frame_quat(layout.axis[k], up) for k in range(2)]
-        lower_q = quats[1]
-        lower_c = layout.centre(1)
+        pos = np.stack([layout.centre(k) for k in range(2)])
+        quat = np.stack([_frame_quat(layout.axis[k], up) for k in range(2)])
+        return cls.from_poses(pos, quat, 0.5 * layout.length, pivot_from_rear)
+
+    @classmethod
+    def from_poses(cls, pos: np.ndarray, quat: np.ndarray, half_length: float,
+                   pivot_from_rear: float = 0.06) -> "ChopsticksKinematics":
+        """From the two sticks' poses (centres (2, 3), quaternions (2, 4)) at φ = 0."""
+        pos, quat = np.asarray(pos, float), np.asarray(quat, float)
+        lower_q = jnp.asarray(quat[1])
+        inv = quat_conj(lower_q)
 
         def to_lower(p: np.ndarray) -> np.ndarray:
-            return np.asarray(quat_rotate(jnp.asarray(quat_conj(jnp.asarray(lower_q))), jnp.asarray(p - lower_c)))
+            return np.asarray(quat_rotate(inv, jnp.asarray(p - pos[1])))
 
-        upper_pos0 = to_lower(layout.centre(0))
-        upper_quat0 = np.asarray(quat_mul(quat_conj(jnp.asarray(lower_q)), jnp.asarray(quats[0])))
-        pivot = to_lower(layout.rear[0] + pivot_from_rear * layout.axis[0])
-        n = np.cross(layout.axis[0], layout.axis[1])
+        axes = np.asarray(quat_x_axis(jnp.asarray(quat)))
+        upper_pos0 = to_lower(pos[0])
+        upper_quat0 = np.asarray(quat_mul(inv, jnp.asarray(quat[0])))
+        pivot = to_lower(pos[0] + (pivot_from_rear - half_length) * axes[0])
+        n = np.cross(axes[0], axes[1])
         if np.linalg.norm(n) < 1e-6:  # parallel sticks: open in the plane towards the upper stick
-            side = layout.rear[0] - layout.rear[1]
-            n = np.cross(layout.axis[1], side)
-        hinge = np.asarray(quat_rotate(quat_conj(jnp.asarray(lower_q)), jnp.asarray(n / np.linalg.norm(n))))
-        kin = cls(upper_pos0, upper_quat0, pivot, hinge, 0.5 * layout.length)
+            n = np.cross(axes[1], pos[0] - pos[1])
+        hinge = np.asarray(quat_rotate(inv, jnp.asarray(n / np.linalg.norm(n))))
+        kin = cls(upper_pos0, upper_quat0, pivot, hinge, float(half_length))
         # Orient the hinge so that φ > 0 separates the tips.
         tips0 = kin.tips(jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), jnp.asarray(0.0))
         tips1 = kin.tips(jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), jnp.asarray(0.05))

@@ -56,19 +56,32 @@ class ManeuverReference:
     arm_q: jax.Array
 
 
+def opening_angles(maneuver: Maneuver, n_steps: int, ctrl_dt: float, duration_s: float) -> np.ndarray:
+    """(n_steps,) φ(t) at t = 0, ctrl_dt, … (closed after ``duration_s``)."""
+    t = np.arange(n_steps) * ctrl_dt
+    return maneuver.max_opening * 0.5 * (1.0 - np.cos(2.0 * np.pi * maneuver.openings_per_s * np.minimum(t, duration_s)))
+
+
+def pair_trajectory(kin: ChopsticksKinematics, lower_pos: np.ndarray, lower_quat: np.ndarray,
+                    phi: np.ndarray) -> tuple[jax.Array, jax.Array]:
+    """Stick poses (T, 2, 3) / (T, 2, 4) with the lower stick fixed and the opening φ (T,)."""
+    phi = jnp.asarray(phi, jnp.float32)
+    lp = jnp.broadcast_to(jnp.asarray(lower_pos, jnp.float32), phi.shape + (3,))
+    lq = jnp.broadcast_to(jnp.asarray(lower_quat, jnp.float32), phi.shape + (4,))
+    return kin.sticks(lp, lq, phi)
+
+
 def build_references(layout: StickLayout, maneuvers: tuple[Maneuver, ...] = DEFAULT_MANEUVERS,
                      ctrl_dt: float = 0.01, duration_s: float = 1.0, pad_steps: int = 31,
                      kinematics: ChopsticksKinematics | None = None) -> ManeuverReference:
     """Sample every maneuver at ``ctrl_dt`` for ``duration_s`` (+``pad_steps`` closed frames)."""
     kin = kinematics or ChopsticksKinematics.from_layout(layout)
     n = int(round(duration_s / ctrl_dt))
-    t = np.arange(n + pad_steps) * ctrl_dt
     lower_pos = jnp.asarray(layout.centre(1), jnp.float32)
     lower_quat = jnp.asarray(_frame_quat(layout.axis[1], np.array([0.0, 0.0, 1.0])), jnp.float32)
     pos, quat, phis, tips = [], [], [], []
     for m in maneuvers:
-        phi = m.max_opening * 0.5 * (1.0 - np.cos(2.0 * np.pi * m.openings_per_s * np.minimum(t, duration_s)))
-        phi = jnp.asarray(phi, jnp.float32)
+        phi = jnp.asarray(opening_angles(m, n + pad_steps, ctrl_dt, duration_s), jnp.float32)
         lp = jnp.broadcast_to(lower_pos, phi.shape + (3,))
         lq = jnp.broadcast_to(lower_quat, phi.shape + (4,))
         p, q = kin.sticks(lp, lq, phi)

@@ -63,6 +63,8 @@ class PPOConfig:
     reward_scaling: float = 1.0
     max_grad_norm: float = 1.0
     normalize_observations: bool = True
+    mean_clip: float | None = 4.0  # soft bound on the policy mean, m·x/(1+|x|): keeps it inside the
+    # env's action clip (tracking: ±action_limit), where exploration still changes the action
     initial_mean_scale: float = 1e-4  # variance scale of the policy-mean layer's initial weights
 
     @property
@@ -98,10 +100,10 @@ def paper_budget(**changes: Any) -> PPOConfig:
 
 
 def cpu_budget(**changes: Any) -> PPOConfig:
-    """Finishes in about a minute per grip on a 2-core CPU and still learns: 64 epochs of 1024
-    samples, larger learning rates, σ 0.1 → 0.03 over the run."""
+    """About two minutes per grip on a 2-core CPU: 64 epochs of 1024 samples, the paper's learning rates,
+    σ 0.05 → 0.01 over the run."""
     base = PPOConfig(num_envs=32, unroll_length=32, num_epochs=64, epochs_per_call=8, minibatch_size=256,
-                     updates_per_epoch=4, lr_policy=3e-4, lr_value=1e-3, sigma_start=0.1, sigma_end=0.03,
+                     updates_per_epoch=4, lr_policy=3e-5, lr_value=3e-4, sigma_start=0.05, sigma_end=0.01,
                      sigma_decay_steps=32 * 32 * 64)
     return dataclasses.replace(base, **changes)
 
@@ -159,6 +161,7 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         policy_hidden_layer_sizes=c.hidden, value_hidden_layer_sizes=c.hidden, activation=jax.nn.relu,
         distribution_type="normal", noise_std_type="scalar", init_noise_std=c.sigma_start,
         # A near-zero initial mean: the untrained policy holds the grip pose instead of kicking it.
+        mean_clip_scale=c.mean_clip,
         mean_kernel_init_fn=jax.nn.initializers.variance_scaling,
         mean_kernel_init_kwargs={"scale": c.initial_mean_scale, "mode": "fan_in", "distribution": "uniform"},
     )
@@ -191,6 +194,9 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         k_pol, k_val, k_env, k_state = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(policy=network.policy_network.init(k_pol),
                                              value=network.value_network.init(k_val))
+        # Strong float32 leaves (Brax's std init is weakly typed): the state that comes out of
+        # run_epochs then has the same avals as the one from init, so it never recompiles.
+        params = jax.tree.map(lambda a: jax.lax.convert_element_type(a, jnp.float32), params)
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
         m = env.n_maneuvers
         first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m))
@@ -303,7 +309,8 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
             reward = nxt.reward * alive
             terms = {k: nxt.metrics[k] * alive for k in ("r_hand", "r_chop", "r_contact")}
             alive_next = alive * (1.0 - nxt.done * (1.0 - nxt.info["truncation"]))
-            return (nxt, alive_next, total + reward), (nxt.pipeline_state.qpos, alive, terms)
+            qpos = getattr(nxt.pipeline_state, "qpos", nxt.pipeline_state)
+            return (nxt, alive_next, total + reward), (qpos, alive, terms)
 
         (_, _, total), (qpos, alive, terms) = jax.lax.scan(
             one, (start, jnp.ones(m), jnp.zeros(m)), None, length=env.config.episode_steps)

@@ -5,11 +5,12 @@ structure; ``reset(key, grip)`` and ``step(state, action, grip)`` are pure and t
 candidate grip as data (a ``Grip`` pytree), so one compiled program trains any grip and vmaps
 over a batch of them.
 
-* Action a (n_hand,) ∈ [-1, 1]: δq (rad, × ``action_scale``) added to the hand's PD targets q*
+* Action a (n_hand,), clipped to ±``action_limit``: δq (rad, × ``action_scale``) added to the hand's PD targets q*
   (the IK pose plus the fingertip press), clipped to the joint ranges. The arm's servos hold the
   maneuver's static pose (paper §5.1: the arm is static in this stage).
 * Reward r = exp(r_hand + r_chop + r_contact) with r_hand = −w_hand ‖q_hand − q̃_hand‖,
   r_chop = −w_pos Σ_i ‖p_i − p̃_i‖ − w_rot Σ_i Θ(o_i, õ_i), r_contact = −w_contact Σ_i d_i
+  (Θ here: the angle between stick axes, see ``axis_angle``)
   (d_i: distance of touching fingertip i to its desired contact point on its stick).
 * Done when the grip is lost (a stick centre ``lost_grip_distance`` from its reference or a
   stick axis ``lost_grip_angle`` off), the physics is unstable, or at the episode's end
@@ -21,10 +22,11 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from brax.envs.base import Env as BraxEnv, State
 
-from mjx_chop.control.chopsticks import quat_angle, quat_conj, quat_rotate
+from mjx_chop.control.chopsticks import quat_conj, quat_rotate, quat_x_axis
 from mjx_chop.control.maneuvers import DEFAULT_MANEUVERS, Maneuver, ManeuverReference, build_references
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, closest_on_segment
@@ -32,6 +34,15 @@ from mjx_chop.scene import SceneConfig, build_spec_with_key
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.scene.layout import default_stick_layout
 from mjx_chop.sim.env import ChopsticksEnv, EnvConfig, _bcast, _finite
+
+
+def axis_angle(quat: jax.Array, ref_quat: jax.Array) -> jax.Array:
+    """Angle (rad) between the stick axes of two orientations (..., 4). A capsule is symmetric
+    about its axis, so its roll is not tracked: measured with the full quaternion angle Θ, the
+    free roll alone exceeded the lost-grip angle within a few steps under 0.005 rad of action
+    noise while the stick stayed in the hand."""
+    dot = jnp.sum(quat_x_axis(quat) * quat_x_axis(ref_quat), axis=-1)
+    return jnp.arccos(jnp.clip(dot, -1.0, 1.0))
 
 
 def maneuver_scene() -> SceneConfig:
@@ -50,7 +61,10 @@ class TrackingConfig:
     episode_steps: int = 100  # control steps (1 s at 100 Hz)
     lookahead_frames: int = 6  # planned frames in the observation
     lookahead_stride: int = 5  # control steps between them (0.05 s)
-    action_scale: float = 0.2  # rad of δq per unit action (σ 0.1 → 0.02 rad of exploration)
+    action_scale: float = 0.05  # rad of δq per unit action: σ 0.1 ↔ 0.005 rad of exploration. The
+    # grips creep out under target noise (measured, zero-mean Gaussian actions for 1 s: 0.02 rad →
+    # most envs lose the grip; 0.005 rad → 64 %; none with zero actions)
+    action_limit: float = 4.0  # |a| clip: δq up to ±0.2 rad
     w_hand: float = 10.0
     w_chop_pos: float = 40.0  # per m
     w_chop_rot: float = 10.0  # per rad
@@ -59,7 +73,8 @@ class TrackingConfig:
     lost_grip_angle: float = 0.5  # rad, stick orientation from its reference
     max_qvel: float = 200.0
     touch_scale: float = 0.1  # observation scale of touch forces (1/N)
-    press: float = 0.003  # m the PD targets push each touching fingertip into its stick
+    press: float = 0.012  # m the PD targets push each fingertip into its stick (0.003/0.006 dropped
+    # the standard grip's lower stick in some maneuver with zero actions; 0.012 held all three)
     settle_grip: bool = True  # True: start from the grip settled passively (weld + soft release)
     # in native MuJoCo; False: start from the IK pose itself, the policy has to establish the grip
 
@@ -85,7 +100,10 @@ class Grip:
     """A candidate grip as data. M maneuvers, F fingers.
 
     ``init_qpos`` (M, nq): settled start state of each maneuver; ``ctrl_base`` (M, nu): PD
-    targets q* (rad); ``q_hand_ref`` (n_hand,): the IK pose q̃_hand (rad);
+    targets q* (rad); ``q_hand_ref`` (M, n_hand): q̃_hand, the settled grip pose (rad);
+    ``ref_stick_pos`` (M, T+pad, 2, 3) m / ``ref_stick_quat`` (M, T+pad, 2, 4): the maneuver
+    applied to the settled pair (palm frame); ``valid`` (M,): 0 where the sticks fell out while
+    the grip settled (such a start ends at once with reward 0);
     ``contact_local`` (F, 3): desired contact point of each finger in its stick's frame (m);
     ``contact_stick`` (F,) int: 0 = upper, 1 = lower; ``contact_mask`` (F,): 1 where touching.
     """
@@ -93,6 +111,9 @@ class Grip:
     init_qpos: jax.Array
     ctrl_base: jax.Array
     q_hand_ref: jax.Array
+    ref_stick_pos: jax.Array
+    ref_stick_quat: jax.Array
+    valid: jax.Array
     contact_local: jax.Array
     contact_stick: jax.Array
     contact_mask: jax.Array
@@ -124,6 +145,12 @@ class TrackingEnv:
         hand = set(m.joint(j).id for j in self.info.hand_joints)
         self.hand_actuators = np.asarray([a for a in range(m.nu) if int(m.actuator_trnid[a, 0]) in hand], np.int32)
 
+    def spec_with_key(self):
+        """The scene's MjSpec (with keyframe), built once (for the native settling of grips)."""
+        if not hasattr(self, "_spec"):
+            self._spec = build_spec_with_key(self.config.scene)
+        return self._spec
+
     # ------------------------------------------------------------------ sizes
     @property
     def action_size(self) -> int:
@@ -154,22 +181,23 @@ class TrackingEnv:
         dist = jnp.abs(jnp.linalg.norm(target - c, axis=-1) - jnp.asarray(self.kin.cap_radius)[tip])
         return dist * grip.contact_mask
 
-    def _reference(self, maneuver: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
-        r = self.references
-        return r.stick_pos[maneuver, t], r.stick_quat[maneuver, t]
+    @staticmethod
+    def _reference(grip: Grip, maneuver: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+        return grip.ref_stick_pos[maneuver, t], grip.ref_stick_quat[maneuver, t]
 
     def _terms(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array) -> dict[str, jax.Array]:
         c = self.config
         pos, quat = self._sticks(p)
-        ref_pos, ref_quat = self._reference(maneuver, t)
+        ref_pos, ref_quat = self._reference(grip, maneuver, t)
         pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
-        rot_err = quat_angle(quat, ref_quat)
-        hand_err = jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref)
+        rot_err = axis_angle(quat, ref_quat)
+        hand_err = jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref[maneuver])
         d = self.contact_distances(p, grip)
         r_hand = -c.w_hand * hand_err
         r_chop = -c.w_chop_pos * jnp.sum(pos_err) - c.w_chop_rot * jnp.sum(rot_err)
         r_contact = -c.w_contact * jnp.sum(d)
-        lost = jnp.any(pos_err > c.lost_grip_distance) | jnp.any(rot_err > c.lost_grip_angle)
+        lost = (jnp.any(pos_err > c.lost_grip_distance) | jnp.any(rot_err > c.lost_grip_angle)
+                | (grip.valid[maneuver] < 0.5))
         return {"r_hand": r_hand, "r_chop": r_chop, "r_contact": r_contact, "stick_pos_error": jnp.sum(pos_err),
                 "stick_rot_error": jnp.sum(rot_err), "contact_distance": jnp.sum(d), "lost": lost.astype(jnp.float32),
                 "_d": d}
@@ -177,7 +205,7 @@ class TrackingEnv:
     def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array) -> jax.Array:
         c = self.config
         q = p.qpos[self.base.joint_qadr]
-        q_ref = jnp.concatenate([self.references.arm_q[maneuver], grip.q_hand_ref])
+        q_ref = jnp.concatenate([self.references.arm_q[maneuver], grip.q_hand_ref[maneuver]])
         parts = [q - q_ref, p.qvel[self.base.joint_dofadr] * 0.1]
         for s in STICK_NAMES:
             for k in ("pos", "quat", "linvel", "angvel"):
@@ -186,7 +214,7 @@ class TrackingEnv:
         parts.append(jnp.stack([self.base.sensor(p, f"{f}_touch")[0] for f in self.info.hand.finger_names])
                      * c.touch_scale)
         future = t + c.lookahead_stride * (1 + jnp.arange(c.lookahead_frames))
-        fp, fq = self._reference(maneuver, future)
+        fp, fq = self._reference(grip, maneuver, future)
         parts += [fp.reshape(-1), fq.reshape(-1)]
         parts.append(jnp.reshape(t / c.episode_steps, (1,)))
         parts.append(jax.nn.one_hot(maneuver, self.n_maneuvers))
@@ -210,13 +238,13 @@ class TrackingEnv:
             pipeline_state=physics,
             obs=self._observe(physics, grip, maneuver, t, d),
             reward=zero,
-            done=zero,
+            done=1.0 - grip.valid[maneuver],
             metrics=metrics,
             info={"t": t, "maneuver": maneuver, "truncation": zero},
         )
 
     def ctrl(self, action: jax.Array, grip: Grip, maneuver: jax.Array) -> jax.Array:
-        a = jnp.clip(action, -1.0, 1.0) * self.config.action_scale
+        a = jnp.clip(action, -self.config.action_limit, self.config.action_limit) * self.config.action_scale
         target = grip.ctrl_base[maneuver].at[self.hand_actuators].add(a)
         return jnp.clip(target, self.base._ctrl_lo, self.base._ctrl_hi)
 
@@ -231,14 +259,14 @@ class TrackingEnv:
         failed = jnp.logical_not(ok) | (terms["lost"] > 0)
         truncated = jnp.logical_and(t >= self.config.episode_steps, jnp.logical_not(failed))
         done = failed | truncated
-        metrics = terms | {"unstable": jnp.logical_not(ok).astype(jnp.float32)}
+        metrics = {**state.metrics, **terms, "unstable": jnp.logical_not(ok).astype(jnp.float32)}
         return state.replace(
             pipeline_state=physics,
             obs=self._observe(physics, grip, maneuver, jnp.minimum(t, self.config.episode_steps), d),
             reward=reward,
             done=done.astype(jnp.float32),
             metrics=metrics,
-            info={"t": t, "maneuver": maneuver, "truncation": truncated.astype(jnp.float32)},
+            info={**state.info, "t": t, "maneuver": maneuver, "truncation": truncated.astype(jnp.float32)},
         )
 
 
@@ -274,23 +302,44 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
     """Host-side: turn an IK solution into a ``Grip``. For each maneuver the arm is set to its
     static pose, the hand to ``q_hand`` (PD targets: plus the fingertip press), the sticks to the
     grip layout; with ``settle_grip`` the grip is then settled in native MuJoCo the way the
-    scene keyframe is (weld, soft release).
+    scene keyframe is (weld, soft release). The maneuver's reference is the open-close motion
+    applied to the pair as it sits in the settled hand; q̃_hand is the settled hand pose.
 
     ``contact_points_palm`` (F, 3): the IK's target contact points p_i(x) in the palm frame.
     """
+    from mjx_chop.control.chopsticks import ChopsticksKinematics, _frame_quat
+    from mjx_chop.control.maneuvers import opening_angles, pair_trajectory
     from mjx_chop.scene.keyframe import grip_qpos, press_targets, soft_release
 
-    spec, info = build_spec_with_key(env.config.scene)
+    c = env.config
+    spec, info = env.spec_with_key()
     m = env.mj_model
+    d = mujoco.MjData(m)
     q_named = dict(zip(info.hand_joints, map(float, q_hand)))
-    init, ctrl_base = [], []
-    for arm_q in np.asarray(env.references.arm_q):
+    layout_pos = np.stack([env.layout.centre(k) for k in range(2)])
+    n_ref = env.references.stick_pos.shape[1]
+    init, ctrl_base, q_ref, ref_pos, ref_quat, valid = [], [], [], [], [], []
+    for man, arm_q in zip(c.maneuvers, np.asarray(env.references.arm_q)):
         qpos = grip_qpos(m, info, env.layout, q_named, arm_q=arm_q)
-        ctrl = press_targets(m, info, qpos, style.contacts, env.config.press)
-        init.append(soft_release(spec, qpos, ctrl) if env.config.settle_grip else qpos)
+        ctrl = press_targets(m, info, qpos, style.contacts, c.press)
+        qpos = soft_release(spec, qpos, ctrl) if c.settle_grip else qpos
+        d.qpos[:] = qpos
+        mujoco.mj_forward(m, d)
+        pos = np.stack([d.sensor(f"{s}_pos").data.copy() for s in STICK_NAMES])
+        quat = np.stack([d.sensor(f"{s}_quat").data.copy() for s in STICK_NAMES])
+        ok = np.all(np.isfinite(pos)) and np.max(np.linalg.norm(pos - layout_pos, axis=1)) < c.lost_grip_distance
+        if not ok:  # keep finite, harmless references; the start is marked invalid
+            pos = layout_pos
+            quat = np.stack([_frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0])) for k in range(2)])
+        kin = ChopsticksKinematics.from_poses(pos, quat, c.scene.stick_half_length)
+        phi = opening_angles(man, n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt)
+        p, q = pair_trajectory(kin, pos[1], quat[1], phi)
+        init.append(qpos)
         ctrl_base.append(ctrl)
-    from mjx_chop.control.chopsticks import _frame_quat
-
+        q_ref.append(qpos[np.asarray(env.base.hand_qadr)])
+        ref_pos.append(np.asarray(p))
+        ref_quat.append(np.asarray(q))
+        valid.append(float(ok))
     contacts = np.asarray(style.contacts)
     stick = np.maximum(contacts - 1, 0)
     local = np.zeros((len(contacts), 3))
@@ -301,7 +350,10 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
     return Grip(
         init_qpos=jnp.asarray(np.stack(init), f32),
         ctrl_base=jnp.asarray(np.stack(ctrl_base), f32),
-        q_hand_ref=jnp.asarray(q_hand, f32),
+        q_hand_ref=jnp.asarray(np.stack(q_ref), f32),
+        ref_stick_pos=jnp.asarray(np.stack(ref_pos), f32),
+        ref_stick_quat=jnp.asarray(np.stack(ref_quat), f32),
+        valid=jnp.asarray(valid, f32),
         contact_local=jnp.asarray(local, f32),
         contact_stick=jnp.asarray(stick, jnp.int32),
         contact_mask=jnp.asarray(contacts > 0, f32),

@@ -1,0 +1,374 @@
+"""Gripping-pose optimization end to end (paper Alg. 1): BO over contact positions x, IK to a
+hand pose, PPO on the open-close maneuvers as the evaluation, score back to the BO.
+
+``run_grip(config, out_dir)`` is the main job (``make grip``). After every BO round it writes an
+atomic checkpoint (``checkpoint.json``: the config and the full history); a run started again
+with the same config resumes from it and ends with the same history as an uninterrupted run
+(evaluation k trains with key fold_in(seed, k); proposals depend only on the history).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
+from mjx_chop.errors import ConfigError
+from mjx_chop.grip.bo import BayesOpt, BOConfig
+from mjx_chop.grip.ik import REACHED, X_RANGE, GripIK
+from mjx_chop.grip.pose import pose_record, write_json
+from mjx_chop.grip.styles import Style, parse_style
+
+CHECKPOINT = "checkpoint.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class GripRunConfig:
+    """Everything that changes a grip-optimization result; saved as ``config.json``."""
+
+    style: str = "1,1,1,2,0"
+    budget: str = "cpu"
+    seed: int = 0
+    bo: BOConfig = BOConfig()
+    tracking: TrackingConfig = dataclasses.field(default_factory=TrackingConfig)
+    ppo: PPOConfig | None = None  # None → the named budget's PPOConfig
+
+    def resolved_ppo(self) -> PPOConfig:
+        return self.ppo if self.ppo is not None else ppo_budget(self.budget)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"style": self.style, "budget": self.budget, "seed": self.seed, "bo": dataclasses.asdict(self.bo),
+                "tracking": self.tracking.to_dict(), "ppo": dataclasses.asdict(self.resolved_ppo())}
+
+
+def make_run_config(style: str, budget: str = "cpu", seed: Any = 0, **changes: Any) -> GripRunConfig:
+    """Validated run config. ``style``: tuple text or name; ``seed``: an integer."""
+    try:
+        seed_int = int(seed)
+        if str(seed).strip() != str(seed_int):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise ConfigError(f"seed={seed!r} is not an integer") from None
+    ppo = ppo_budget(budget)  # validates the budget name
+    tracking: TrackingConfig = changes.pop("tracking", TrackingConfig())
+    s = parse_style(style, len(_finger_names(tracking)))
+    cfg = GripRunConfig(style=",".join(map(str, s.contacts)), budget=budget, seed=seed_int,
+                        tracking=tracking, ppo=changes.pop("ppo", None), **changes)
+    cfg.bo.validate()
+    (cfg.ppo or ppo).validate()
+    return cfg
+
+
+def _finger_names(tracking: TrackingConfig) -> tuple[str, ...]:
+    from mjx_chop.scene.hand import MORPHOLOGIES
+
+    return MORPHOLOGIES[tracking.scene.morphology]().finger_names
+
+
+def run_dir_name(style: Style) -> str:
+    return style.name if style.name else "-".join(map(str, style.contacts))
+
+
+class GripPipeline:
+    """Host-side holder of the compiled pieces for one (hand, tracking, PPO, batch) setting:
+    the IK, the trainer and their jitted, vmapped functions (compiled once, reused by every BO
+    round, every style and every seed)."""
+
+    def __init__(self, tracking: TrackingConfig, ppo: PPOConfig, batch: int):
+        self.env = TrackingEnv(tracking)
+        self.ik = GripIK(self.env.mj_model, self.env.info)
+        self.trainer = make_train(self.env, ppo)
+        self.batch = batch
+        self.init = jax.jit(jax.vmap(self.trainer.init))
+        self.run_epochs = jax.jit(jax.vmap(self.trainer.run_epochs))
+        self.evaluate = jax.jit(jax.vmap(self.trainer.evaluate))
+
+    def grips(self, style: Style, xs: np.ndarray) -> tuple[Any, dict]:
+        """IK for a batch of candidates xs (q, N) → stacked Grip and the IK result (numpy)."""
+        sa = jax.tree.map(lambda a: jnp.stack([a] * len(xs)), self.ik.style_arrays(style))
+        result = self.ik.solve_batch(jnp.asarray(xs, jnp.float32), sa)
+        grips = []
+        for i in range(len(xs)):
+            sai = jax.tree.map(lambda a: a[i], sa)
+            pts = np.asarray(self.ik.contact_points(jnp.asarray(xs[i], jnp.float32), result.theta[i], sai))
+            grips.append(make_grip(self.env, style, np.asarray(result.q[i]), pts))
+        return stack_grips(grips), jax.tree.map(np.asarray, result)
+
+    def train_and_score(self, keys: jax.Array, grip: Any, progress: Callable[[int, dict, float], None] | None = None):
+        """Train one policy per candidate (vmapped) and score it. Returns (eval, curves, ts)."""
+        c = self.trainer.config
+        ts = self.init(keys, grip)
+        curves: dict[str, list] = {}
+        n_calls = c.num_epochs // c.epochs_per_call
+        for call in range(n_calls):
+            t0 = time.perf_counter()
+            ts, metrics = self.run_epochs(ts, grip)
+            metrics = jax.tree.map(np.asarray, metrics)  # (q, epochs_per_call)
+            dt = time.perf_counter() - t0
+            for k, v in metrics.items():
+                curves.setdefault(k, []).append(v)
+            if progress:
+                progress(call + 1, {k: v[:, -1] for k, v in metrics.items()},
+                         self.batch * c.samples_per_epoch * c.epochs_per_call / dt)
+        curves = {k: np.concatenate(v, axis=1) for k, v in curves.items()}
+        ev = self.evaluate(ts.normalizer, ts.params, grip)
+        return jax.tree.map(np.asarray, ev), curves, ts
+
+
+def _atomic_write_text(path: str, text: str) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _atomic_write_bytes(path: str, data: bytes) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(out_dir: str, config: GripRunConfig) -> list[dict]:
+    """History from ``out_dir/checkpoint.json`` ([] if none). A checkpoint written for another
+    config, or one that cannot be parsed, is refused with the reason."""
+    path = os.path.join(out_dir, CHECKPOINT)
+    if not os.path.exists(path):
+        return []
+    try:
+        with open(path) as f:
+            data = json.load(f)
+        saved, history = data["config"], data["history"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ConfigError(f"{path} is not a valid grip checkpoint ({e}); pass --overwrite to start over") from e
+    want = json.loads(json.dumps(config.to_dict()))
+    if saved != want:
+        diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
+        raise ConfigError(f"{path} was written for another config (differs in: {', '.join(diff)}); "
+                          "pass --overwrite to replace it, or choose another --out")
+    return history
+
+
+def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_after: int | None = None,
+             pipeline: GripPipeline | None = None, log: Callable[[str], None] = print,
+             artifacts: bool = True) -> list[dict]:
+    """Run (or resume) the BO for one style; returns the history (one dict per evaluation).
+
+    ``stop_after``: stop once this many evaluations are in the history (simulates an
+    interruption; the next call resumes). ``artifacts``: write the pictures and tables at the end.
+    """
+    if overwrite and os.path.isdir(out_dir):
+        shutil.rmtree(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    history = load_checkpoint(out_dir, config)
+    write_json(config.to_dict(), os.path.join(out_dir, "config.json"))
+    ppo = config.resolved_ppo()
+    pipe = pipeline or GripPipeline(config.tracking, ppo, config.bo.batch)
+    if pipe.batch != config.bo.batch:
+        raise ConfigError(f"pipeline batch {pipe.batch} != bo.batch {config.bo.batch}")
+    style = parse_style(config.style, len(pipe.ik.fingers))
+    touching = np.asarray(style.touching)
+    bo = BayesOpt(np.full(len(touching), X_RANGE[0]), np.full(len(touching), X_RANGE[1]), config.bo,
+                  capacity=max(16, config.bo.max_evals + config.bo.batch))
+    x_default = pipe.ik.default_x(style)
+    total = config.bo.max_evals
+    t_start = time.perf_counter()
+    done_at_start = len(history)
+    while len(history) < total and (stop_after is None or len(history) < stop_after):
+        k0 = len(history)
+        q = config.bo.batch
+        xs_hist = np.array([[h["x"][i] for i in touching] for h in history]).reshape(-1, len(touching))
+        ys_hist = np.array([h["score"] for h in history])
+        if k0 == 0:  # the first candidate is the T-pose projection (SPEC §4), the rest random
+            rest = bo.propose(jax.random.fold_in(jax.random.key(config.seed), 10_000), xs_hist, ys_hist, q)
+            proposals = np.concatenate([x_default[touching][None], rest[1:]], axis=0)
+        else:
+            proposals = bo.propose(jax.random.fold_in(jax.random.key(config.seed), 10_000 + k0), xs_hist, ys_hist, q)
+        xs = np.tile(x_default, (q, 1))
+        xs[:, touching] = proposals
+        t0 = time.perf_counter()
+        grip, ik = pipe.grips(style, xs)
+        keys = jnp.stack([jax.random.fold_in(jax.random.key(config.seed), k0 + i) for i in range(q)])
+        n_calls = ppo.num_epochs // ppo.epochs_per_call
+        done_evals = len(history) - done_at_start
+
+        def progress(call: int, metrics: dict, sps: float) -> None:
+            elapsed = time.perf_counter() - t_start
+            frac = (done_evals + q * call / n_calls) / max(total - done_at_start, 1)
+            eta = elapsed / frac * (1 - frac) if frac > 0 else float("nan")
+            log(f"[{k0 + 1}/{total}] epoch {call * ppo.epochs_per_call}/{ppo.num_epochs} "
+                f"reward/step {np.mean(metrics['reward']):.4f} lost/step {np.mean(metrics['lost']):.3f} "
+                f"{sps:,.0f} samples/s  ETA {eta / 60:.1f} min")
+
+        ev, curves, ts = pipe.train_and_score(keys, grip, progress)
+        seconds = time.perf_counter() - t0
+        best_before = max([h["score"] for h in history], default=-np.inf)
+        for i in range(q):
+            record = {
+                "k": k0 + i + 1,
+                "x": [float(v) for v in xs[i]],
+                "score": float(ev.score[i]),
+                "per_maneuver": [float(v) for v in ev.per_maneuver[i]],
+                "survived_steps": [float(v) for v in ev.survived[i]],
+                "terms": {k: [float(x) for x in v[i]] for k, v in ev.terms.items()},
+                "ik_residual_max_m": float(np.max(ik.residual[i])),
+                "ik_reached": bool(np.all(ik.residual[i][touching] < REACHED)),
+                "q_hand": [float(v) for v in ik.q[i]],
+                "seconds": seconds / q,
+                "samples_per_s": q * ppo.total_steps / seconds,
+                "curve_reward": [float(v) for v in curves["reward"][i]],
+                "curve_lost": [float(v) for v in curves["lost"][i]],
+            }
+            history.append(record)
+            if record["score"] > best_before:
+                best_before = record["score"]
+                _save_best(out_dir, ts, i, ev, record)
+            log(f"[{record['k']}/{total}] score {record['score']:.5f}  best {best_before:.5f}  "
+                f"x={np.round(xs[i][touching], 3).tolist()}  survived {record['survived_steps']}  "
+                f"{seconds / q:.0f} s")
+        _atomic_write_text(os.path.join(out_dir, CHECKPOINT),
+                           json.dumps({"config": config.to_dict(), "history": history}))
+    if artifacts and len(history) >= total:
+        write_artifacts(config, out_dir, history, pipe)
+    return history
+
+
+def _save_best(out_dir: str, ts: Any, i: int, ev: Any, record: dict) -> None:
+    """The best evaluation's policy (msgpack, never pickle) and its rollout (npz)."""
+    from flax import serialization
+
+    state = {"normalizer": jax.tree.map(lambda a: np.asarray(a[i]), ts.normalizer),
+             "params": jax.tree.map(lambda a: np.asarray(a[i]), ts.params)}
+    _atomic_write_bytes(os.path.join(out_dir, "best_policy.msgpack"), serialization.msgpack_serialize(
+        serialization.to_state_dict(state)))
+    tmp = os.path.join(out_dir, "best_rollout.tmp.npz")
+    np.savez_compressed(tmp, qpos=ev.qpos[i], k=record["k"])
+    os.replace(tmp, os.path.join(out_dir, "best_rollout.npz"))
+
+
+def write_artifacts(config: GripRunConfig, out_dir: str, history: list[dict], pipe: GripPipeline) -> None:
+    """best_pose.json, history.csv, learning_curves.png, best.gif."""
+    style = parse_style(config.style, len(pipe.ik.fingers))
+    best = max(history, key=lambda h: h["score"])
+    x = np.asarray(best["x"])
+    sa = pipe.ik.style_arrays(style)
+    result = pipe.ik.solve_batch(jnp.asarray(x[None], jnp.float32), jax.tree.map(lambda a: a[None], sa))
+    record = pose_record(pipe.ik, style, x, result, 0)
+    record |= {"score": best["score"], "evaluation": best["k"], "per_maneuver": best["per_maneuver"],
+               "maneuvers": [m.name for m in config.tracking.maneuvers]}
+    write_json(record, os.path.join(out_dir, "best_pose.json"))
+    fingers = pipe.ik.fingers
+    with open(os.path.join(out_dir, "history.csv.tmp"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["k", *[f"x_{n}" for n in fingers], "score", *[f"score_{m.name}" for m in config.tracking.maneuvers],
+                    *[f"survived_{m.name}" for m in config.tracking.maneuvers], "ik_residual_max_m", "seconds",
+                    "samples_per_s"])
+        for h in history:
+            w.writerow([h["k"], *[f"{v:.5f}" for v in h["x"]], f"{h['score']:.6f}",
+                        *[f"{v:.6f}" for v in h["per_maneuver"]], *h["survived_steps"],
+                        f"{h['ik_residual_max_m']:.6f}", f"{h['seconds']:.1f}", f"{h['samples_per_s']:.0f}"])
+    os.replace(os.path.join(out_dir, "history.csv.tmp"), os.path.join(out_dir, "history.csv"))
+    plot_learning_curves(history, os.path.join(out_dir, "learning_curves.png"), title=f"style ({config.style})",
+                         samples_per_epoch=config.resolved_ppo().samples_per_epoch)
+    rollout = os.path.join(out_dir, "best_rollout.npz")
+    if os.path.exists(rollout):
+        with np.load(rollout) as z:
+            qpos = z["qpos"]
+        render_rollout_gif(pipe.env.mj_model, qpos, os.path.join(out_dir, "best.gif"),
+                           [m.name for m in config.tracking.maneuvers])
+
+
+def plot_learning_curves(history: list[dict], path: str, title: str = "", samples_per_epoch: int = 1) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    best = max(history, key=lambda h: h["score"])
+    for h in history:
+        steps = (np.arange(len(h["curve_reward"])) + 1) * samples_per_epoch
+        a.plot(steps, h["curve_reward"], lw=2.5 if h is best else 0.8, alpha=1.0 if h is best else 0.5,
+               label=f"k={h['k']} (best)" if h is best else None)
+    a.set_xlabel("env steps")
+    a.set_ylabel("mean reward per step (training)")
+    a.set_title(f"PPO learning curves, {title}")
+    a.legend()
+    ks = [h["k"] for h in history]
+    scores = [h["score"] for h in history]
+    b.plot(ks, scores, "o", label="score")
+    b.plot(ks, np.maximum.accumulate(scores), "-", label="best so far")
+    b.set_xlabel("BO evaluation")
+    b.set_ylabel("score (mean reward per step)")
+    b.set_title("Bayesian optimization")
+    b.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], every: int = 2,
+                       width: int = 320, height: int = 240) -> str:
+    """Playback of (M, T, nq) rollouts, one maneuver after the other, as a GIF."""
+    import imageio.v2 as imageio
+    import mujoco
+
+    from mjx_chop.grip.pose import _stamp
+
+    d = mujoco.MjData(m)
+    frames = []
+    with mujoco.Renderer(m, height, width) as r:
+        for label, traj in zip(labels, qpos):
+            for t in range(0, traj.shape[0], every):
+                d.qpos[:] = traj[t]
+                mujoco.mj_forward(m, d)
+                palm = d.body("palm")
+                cam = mujoco.MjvCamera()
+                cam.lookat[:] = palm.xpos + palm.xmat.reshape(3, 3) @ np.array([0.12, 0.0, -0.03])
+                cam.distance, cam.azimuth, cam.elevation = 0.55, 135.0, -20.0
+                r.update_scene(d, cam)
+                frames.append(_stamp(r.render(), f"{label} t={t / 100:.2f}s"))
+    imageio.mimsave(path, frames, duration=every / 100 * 2, loop=0)
+    return path
+
+
+def compare_styles(results: dict[str, list[dict]], path_png: str, path_csv: str, samples_per_epoch: int) -> list[tuple]:
+    """Fig. learning_curve: each style's best training curve, normalized by the best score of
+    all styles; CSV ranking of best scores. Returns [(style, best score, normalized)] sorted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    bests = {s: max(h, key=lambda r: r["score"]) for s, h in results.items() if h}
+    top = max(b["score"] for b in bests.values())
+    rows = sorted(((s, b["score"], b["score"] / top if top > 0 else 0.0) for s, b in bests.items()),
+                  key=lambda r: -r[1])
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for s, b in bests.items():
+        steps = (np.arange(len(b["curve_reward"])) + 1) * samples_per_epoch
+        curve = np.asarray(b["curve_reward"]) / max(np.max([np.max(v["curve_reward"]) for v in bests.values()]), 1e-12)
+        ax.plot(steps, curve, lw=2.5 if s == "1,1,1,2,0" else 1.0, label=s)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("normalized return per step")
+    ax.set_title("Training curves of the best grip per style")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path_png, dpi=100)
+    plt.close(fig)
+    with open(path_csv, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["style", "best_score", "normalized"])
+        for r in rows:
+            w.writerow([r[0], f"{r[1]:.6f}", f"{r[2]:.4f}"])
+    return rows
