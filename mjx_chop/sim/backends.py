@@ -156,6 +156,10 @@ class NativeBackend(Backend):
             d = self._datas[0]
             for i in range(qpos.shape[0]):
                 d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], ctrl[i]
+                # The constraint solver starts from qacc_warmstart, which the last rollout left
+                # in this MjData; a fixed start keeps the sensors (touch) deterministic.
+                d.qacc_warmstart[:] = 0.0
+                d.act[:] = 0.0
                 mujoco.mj_forward(m, d)
                 out[i] = d.sensordata
             return out.reshape(*lead, m.nsensordata).astype(np.float32)

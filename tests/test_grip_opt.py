@@ -1,0 +1,123 @@
+"""Bayesian optimization and the grip-optimization job: optimum, resume, refusals (issue 4)."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_chop.control.ppo import PPOConfig
+from mjx_chop.control.tracking import TrackingConfig
+from mjx_chop.errors import ConfigError
+from mjx_chop.grip.bo import BayesOpt, BOConfig
+from mjx_chop.grip.optimize import GripPipeline, make_run_config, run_grip
+
+BRANIN_MIN = 0.397887  # global minimum of the Branin function
+
+
+def branin(x: np.ndarray) -> np.ndarray:
+    x1, x2 = x[..., 0], x[..., 1]
+    return ((x2 - 5.1 / (4 * np.pi ** 2) * x1 ** 2 + 5 / np.pi * x1 - 6) ** 2
+            + 10 * (1 - 1 / (8 * np.pi)) * np.cos(x1) + 10)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_bo_beats_random_search_on_branin(batch: int) -> None:
+    lo, hi = np.array([-5.0, 0.0]), np.array([10.0, 15.0])
+    wins, regrets = 0, []
+    for seed in range(5):
+        bo = BayesOpt(lo, hi, BOConfig(n_initial=3, max_evals=15), capacity=32)
+        xs, ys, k = np.zeros((0, 2)), np.zeros(0), 0
+        while len(ys) < 15:
+            q = 1 if len(ys) < 3 else min(batch, 15 - len(ys))
+            x = bo.propose(jax.random.fold_in(jax.random.key(seed), k), xs, ys, q)
+            k += 1
+            xs, ys = np.r_[xs, x], np.r_[ys, -branin(x)]
+        regret = -ys.max() - BRANIN_MIN
+        random_regret = branin(np.random.default_rng(seed).uniform(lo, hi, (15, 2))).min() - BRANIN_MIN
+        wins += regret < random_regret
+        regrets.append(regret)
+    assert wins >= 3, regrets
+    assert np.median(regrets) < 2.0, regrets  # the function spans [0.4, 308] on the box
+
+
+def test_bo_proposals_stay_in_the_box_and_are_deterministic() -> None:
+    bo = BayesOpt(np.array([0.02, 0.02]), np.array([0.13, 0.13]), BOConfig(), capacity=16)
+    xs = np.array([[0.05, 0.1], [0.1, 0.03], [0.07, 0.07]])
+    ys = np.array([0.1, 0.3, 0.2])
+    a = bo.propose(jax.random.key(0), xs, ys, 2)
+    b = bo.propose(jax.random.key(0), xs, ys, 2)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (2, 2) and np.all((a >= 0.02) & (a <= 0.13))
+    assert np.linalg.norm(a[0] - a[1]) > 1e-4  # GP-BUCB: the second pick differs from the first
+    with pytest.raises(ConfigError, match="empty"):
+        BayesOpt(np.array([0.1]), np.array([0.1]))
+
+
+# ----------------------------------------------------------------------------- the job
+TINY = PPOConfig(num_envs=4, unroll_length=16, num_epochs=2, epochs_per_call=1, segment_length=8,
+                 minibatch_size=32, updates_per_epoch=1, hidden=(32, 32), sigma_start=0.05, sigma_end=0.01,
+                 sigma_decay_steps=128)
+TRACKING = TrackingConfig(impl="c", episode_steps=20)
+
+
+@pytest.fixture(scope="module")
+def pipeline() -> GripPipeline:
+    return GripPipeline(TRACKING, TINY, batch=1)
+
+
+def _config(seed: int = 0):
+    return make_run_config("standard", "cpu", seed, ppo=TINY, tracking=TRACKING, bo=BOConfig(max_evals=3))
+
+
+def _strip(history):  # wall-clock fields differ between runs
+    return [{k: v for k, v in h.items() if k not in ("seconds", "samples_per_s")} for h in history]
+
+
+def test_resume_gives_the_same_history(tmp_path, pipeline) -> None:
+    cfg = _config()
+    full = run_grip(cfg, str(tmp_path / "full"), pipeline=pipeline, log=lambda s: None, artifacts=False)
+    part = run_grip(cfg, str(tmp_path / "part"), pipeline=pipeline, log=lambda s: None, stop_after=1,
+                    artifacts=False)
+    assert len(part) == 1
+    resumed = run_grip(cfg, str(tmp_path / "part"), pipeline=pipeline, log=lambda s: None, artifacts=True)
+    assert len(full) == 3 and _strip(resumed) == _strip(full)
+    # The first candidate is the default x; later ones differ (BO explores).
+    assert full[0]["x"] != full[1]["x"]
+    assert all(0.0 <= h["score"] <= 1.0 for h in full)
+    # One compile for every BO evaluation of both runs.
+    assert pipeline.run_epochs._cache_size() == 1
+    out = tmp_path / "part"
+    for name in ("best_pose.json", "history.csv", "learning_curves.png", "best.gif", "config.json",
+                 "checkpoint.json", "best_policy.msgpack"):
+        assert (out / name).exists(), name
+    best = json.loads((out / "best_pose.json").read_text())
+    assert best["score"] == max(h["score"] for h in full)
+
+
+def test_checkpoint_refusals(tmp_path, pipeline) -> None:
+    out = str(tmp_path / "run")
+    run_grip(_config(), out, pipeline=pipeline, log=lambda s: None, stop_after=1, artifacts=False)
+    other = _config(seed=1)
+    with pytest.raises(ConfigError, match="another config.*seed"):
+        run_grip(other, out, pipeline=pipeline, log=lambda s: None, stop_after=1, artifacts=False)
+    with open(os.path.join(out, "checkpoint.json"), "w") as f:
+        f.write("{not json")
+    with pytest.raises(ConfigError, match="not a valid grip checkpoint"):
+        run_grip(_config(), out, pipeline=pipeline, log=lambda s: None, stop_after=1, artifacts=False)
+
+
+def test_run_config_refusals() -> None:
+    with pytest.raises(ConfigError, match="seed"):
+        make_run_config("standard", "cpu", "1.5")
+    with pytest.raises(ConfigError, match="budget"):
+        make_run_config("standard", "laptop")
+    with pytest.raises(ConfigError, match="pruned"):
+        make_run_config("2,1,1,1,0")
+    with pytest.raises(ConfigError, match="entries"):
+        make_run_config("1,1,2")
+    with pytest.raises(ConfigError, match="max_evals"):
+        make_run_config("standard", bo=dataclasses.replace(BOConfig(), max_evals=0))
