@@ -14,30 +14,22 @@ import pytest
 
 from mjx_chop.control.chopsticks import ChopsticksKinematics, quat_from_axis_angle, quat_mul, quat_slerp
 from mjx_chop.control.ppo import PPOConfig, make_train
-from mjx_chop.control.tracking import BraxTrackingEnv, TrackingConfig, TrackingEnv, make_grip
+from mjx_chop.control.tracking import BraxTrackingEnv, TrackingConfig, TrackingEnv
 from mjx_chop.errors import ConfigError
-from mjx_chop.grip.ik import GripIK
-from mjx_chop.grip.pose import solve_styles
-from mjx_chop.grip.styles import parse_style
 
-TINY_PPO = PPOConfig(num_envs=4, unroll_length=16, num_epochs=2, epochs_per_call=1, segment_length=8,
-                     minibatch_size=32, updates_per_epoch=1, hidden=(32, 32), lr_policy=3e-4, lr_value=1e-3,
-                     sigma_start=0.05, sigma_end=0.01, sigma_decay_steps=128)
+from conftest import TINY_PPO, TINY_TRACKING  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def env() -> TrackingEnv:
-    return TrackingEnv(TrackingConfig(impl="c", episode_steps=20))
+    return TrackingEnv(TINY_TRACKING)
 
 
 @pytest.fixture(scope="module")
 def grip(env):
-    ik = GripIK(env.mj_model, env.info)
-    style = parse_style("standard")
-    r = jax.tree.map(lambda a: a[0], solve_styles(ik, [style]))
-    x = ik.default_x(style)
-    pts = np.asarray(ik.contact_points(jnp.asarray(x, jnp.float32), r.theta, ik.style_arrays(style)))
-    return make_grip(env, style, np.asarray(r.q), pts)
+    from mjx_chop.bench.train import standard_grip
+
+    return standard_grip(env)
 
 
 # ----------------------------------------------------------------------------- kinematics

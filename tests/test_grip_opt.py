@@ -9,8 +9,6 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_chop.control.ppo import PPOConfig
-from mjx_chop.control.tracking import TrackingConfig
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.bo import BayesOpt, BOConfig
 from mjx_chop.grip.optimize import GripPipeline, make_run_config, run_grip
@@ -58,10 +56,7 @@ def test_bo_proposals_stay_in_the_box_and_are_deterministic() -> None:
 
 
 # ----------------------------------------------------------------------------- the job
-TINY = PPOConfig(num_envs=4, unroll_length=16, num_epochs=2, epochs_per_call=1, segment_length=8,
-                 minibatch_size=32, updates_per_epoch=1, hidden=(32, 32), sigma_start=0.05, sigma_end=0.01,
-                 sigma_decay_steps=128)
-TRACKING = TrackingConfig(impl="c", episode_steps=20)
+from conftest import TINY_PPO as TINY, TINY_TRACKING as TRACKING  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -60,6 +60,10 @@ def make_run_config(style: str, budget: str = "cpu", seed: Any = 0, **changes: A
         raise ConfigError(f"seed={seed!r} is not an integer") from None
     ppo = ppo_budget(budget)  # validates the budget name
     tracking: TrackingConfig = changes.pop("tracking", TrackingConfig())
+    if tracking.impl is None:  # record the backend actually used
+        from mjx_chop.sim.backends import default_impl
+
+        tracking = dataclasses.replace(tracking, impl=default_impl())
     s = parse_style(style, len(_finger_names(tracking)))
     cfg = GripRunConfig(style=",".join(map(str, s.contacts)), budget=budget, seed=seed_int,
                         tracking=tracking, ppo=changes.pop("ppo", None), **changes)
