@@ -31,6 +31,11 @@ def test_models_json(capsys) -> None:
         (["pose", "standard", "--x", "0.05,0.06,0.07,0.5"], "x=0.5 m is out of range"),
         (["pose", "standard", "--x", "a,b"], "is not a comma list of numbers"),
         (["styles", "--hand", "octopus"], "unknown morphology 'octopus'"),
+        (["grip", "standard", "--budget", "laptop"], "unknown budget 'laptop'; allowed: cpu, paper"),
+        (["grip", "standard", "--seed", "x1"], "seed='x1' is not an integer"),
+        (["grip", "2,1,1,1,0"], "is pruned"),
+        (["grip", "standard", "--evals", "0"], "--evals=0"),
+        (["grip-all", "--styles", "standard;1,1"], "has 2 entries"),
     ],
 )
 def test_bad_input_exits_2(argv, message) -> None:

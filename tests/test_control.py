@@ -205,9 +205,11 @@ def test_ppo_learns_a_tiny_task() -> None:
     tr = make_train(_PointEnv(), cfg)
     target = jnp.asarray(0.5)
     ts = jax.jit(tr.init)(jax.random.key(0), target)
-    before = float(jax.jit(tr.evaluate)(ts.normalizer, ts.params, target).score)
-    ts, metrics = jax.jit(tr.run_epochs)(ts, target)
-    after = float(jax.jit(tr.evaluate)(ts.normalizer, ts.params, target).score)
+    evaluate = jax.jit(tr.evaluate)
+    before = float(evaluate(ts.normalizer, ts.params, target).score)
+    (normalizer, params), metrics = jax.jit(tr.train)(jax.random.key(0), target)  # the whole budget, one program
+    assert metrics["reward"].shape == (cfg.num_epochs,)
+    after = float(evaluate(normalizer, params, target).score)
     # exp(-|x - 0.5|) per step: an unmoving point scores 0.37, moving away ~0.2, full speed
     # towards the target without stopping 0.63, the best policy (full speed for 10 steps, then
     # stay) 0.80. Measured after this budget: 0.68.
