@@ -26,8 +26,8 @@ import mujoco
 import numpy as np
 from brax.envs.base import Env as BraxEnv, State
 
-from mjx_chop.control.chopsticks import quat_conj, quat_rotate, quat_x_axis
-from mjx_chop.control.maneuvers import DEFAULT_MANEUVERS, Maneuver, ManeuverReference, build_references
+from mjx_chop.scene.chopsticks import quat_conj, quat_rotate, quat_x_axis
+from mjx_chop.grip.maneuvers import DEFAULT_MANEUVERS, Maneuver, ManeuverReference, build_references
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, closest_on_segment
 from mjx_chop.scene import SceneConfig, build_spec_with_key
@@ -307,8 +307,8 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
 
     ``contact_points_palm`` (F, 3): the IK's target contact points p_i(x) in the palm frame.
     """
-    from mjx_chop.control.chopsticks import ChopsticksKinematics, _frame_quat
-    from mjx_chop.control.maneuvers import opening_angles, pair_trajectory
+    from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat
+    from mjx_chop.grip.maneuvers import opening_angles, pair_trajectory
     from mjx_chop.scene.keyframe import grip_qpos, press_targets, soft_release
 
     c = env.config
@@ -330,7 +330,7 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         ok = np.all(np.isfinite(pos)) and np.max(np.linalg.norm(pos - layout_pos, axis=1)) < c.lost_grip_distance
         if not ok:  # keep finite, harmless references; the start is marked invalid
             pos = layout_pos
-            quat = np.stack([_frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0])) for k in range(2)])
+            quat = np.stack([frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0])) for k in range(2)])
         kin = ChopsticksKinematics.from_poses(pos, quat, c.scene.stick_half_length)
         phi = opening_angles(man, n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt)
         p, q = pair_trajectory(kin, pos[1], quat[1], phi)
@@ -344,7 +344,7 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
     stick = np.maximum(contacts - 1, 0)
     local = np.zeros((len(contacts), 3))
     for i, k in enumerate(stick):
-        qk = _frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0]))
+        qk = frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0]))
         local[i] = np.asarray(quat_rotate(quat_conj(jnp.asarray(qk)), jnp.asarray(contact_points_palm[i] - env.layout.centre(k))))
     f32 = jnp.float32
     return Grip(

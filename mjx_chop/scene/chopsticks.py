@@ -74,7 +74,7 @@ def quat_slerp(a: jax.Array, b: jax.Array, t: jax.Array) -> jax.Array:
     return q / jnp.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def _frame_quat(x_axis: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
+def frame_quat(x_axis: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
     from mjx_chop.scene.builder import quat_from_x_axis
 
     return quat_from_x_axis(np.asarray(x_axis, float), np.asarray(up_hint, float))
@@ -100,7 +100,7 @@ class ChopsticksKinematics:
         """From the grip layout. ``pivot_from_rear``: m from the upper stick's rear end to the pivot."""
         up = np.array([0.0, 0.0, 1.0])
         pos = np.stack([layout.centre(k) for k in range(2)])
-        quat = np.stack([_frame_quat(layout.axis[k], up) for k in range(2)])
+        quat = np.stack([frame_quat(layout.axis[k], up) for k in range(2)])
         return cls.from_poses(pos, quat, 0.5 * layout.length, pivot_from_rear)
 
     @classmethod

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.control.chopsticks import ChopsticksKinematics, _frame_quat
+from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat
 from mjx_chop.scene.keyframe import ARM_KEYFRAME
 from mjx_chop.scene.layout import StickLayout
 
@@ -78,7 +78,7 @@ def build_references(layout: StickLayout, maneuvers: tuple[Maneuver, ...] = DEFA
     kin = kinematics or ChopsticksKinematics.from_layout(layout)
     n = int(round(duration_s / ctrl_dt))
     lower_pos = jnp.asarray(layout.centre(1), jnp.float32)
-    lower_quat = jnp.asarray(_frame_quat(layout.axis[1], np.array([0.0, 0.0, 1.0])), jnp.float32)
+    lower_quat = jnp.asarray(frame_quat(layout.axis[1], np.array([0.0, 0.0, 1.0])), jnp.float32)
     pos, quat, phis, tips = [], [], [], []
     for m in maneuvers:
         phi = jnp.asarray(opening_angles(m, n + pad_steps, ctrl_dt, duration_s), jnp.float32)
