@@ -228,18 +228,18 @@
   </actuator>
 
   <sensor>
-    <framepos objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_pos"/>
-    <framequat objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_quat"/>
-    <framelinvel objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_linvel"/>
-    <frameangvel objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_angvel"/>
-    <framepos objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_pos"/>
-    <framequat objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_quat"/>
-    <framelinvel objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_linvel"/>
-    <frameangvel objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_angvel"/>
-    <framepos objtype="body" objname="object0" reftype="body" refname="palm" name="object0_pos"/>
-    <framequat objtype="body" objname="object0" reftype="body" refname="palm" name="object0_quat"/>
-    <framelinvel objtype="body" objname="object0" reftype="body" refname="palm" name="object0_linvel"/>
-    <frameangvel objtype="body" objname="object0" reftype="body" refname="palm" name="object0_angvel"/>
+    <framepos objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_pos"/>
+    <framequat objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_quat"/>
+    <framelinvel objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_linvel"/>
+    <frameangvel objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_angvel"/>
+    <framepos objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_pos"/>
+    <framequat objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_quat"/>
+    <framelinvel objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_linvel"/>
+    <frameangvel objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_angvel"/>
+    <framepos objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_pos"/>
+    <framequat objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_quat"/>
+    <framelinvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_linvel"/>
+    <frameangvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_angvel"/>
     <touch site="thumb_pad" name="thumb_touch"/>
     <touch site="index_pad" name="index_touch"/>
     <touch site="middle_pad" name="middle_touch"/>
@@ -248,6 +248,6 @@
   </sensor>
 
   <keyframe>
-    <key name="grip" qpos="0.249751 0.567674 -0.00106488 -0.941061 1.34466 0.253485 -0.00943322 0.580026 0.0529441 0.00705348 0.597513 0.0117133 0.789603 0.0673354 -0.122712 0.701497 -0.0505752 0.955708 0.74168 0.0511463 -0.123203 0.695943 -0.0602152 0.954249 0.741532 0.0756118 -0.121741 1.12512 -0.0489783 1.34571 1.0486 0.0474488 -0.120767 0.924295 -0.0347624 1.1682 0.909138 -0.182137 0.138239 -0.0579412 0.0226908 0.830028 0.470646 0.298382 -0.0400593 0.0628238 0.00399512 0.0141203 0.999211 0.0371269 -0.000168171 0.12 0.02 0.007447 1 0 0 0" ctrl="0.249722 0.558623 -0.00042378 -0.945646 1.3474 0.251374 -0.00467563 0.53153 0.0239154 0.00107651 0.585716 0.00277603 0.7889 0.0308277 -0.0959373 0.692274 -0.0258999 0.955059 0.7419 0.0119296 -0.100814 0.685837 -0.0306192 0.953852 0.741842 0.0447587 -0.0837311 1.12142 -0.0257955 1.34794 1.04919 0.0236244 -0.0687907 0.921546 -0.017912 1.16933 0.909595"/>
+    <key name="grip" qpos="0.25 0.55922 -0.000554207 -0.945301 1.34759 0.252053 -0.00505792 0.0274452 -0.196793 -0.0757655 1.09795 -0.086603 0.054282 -0.106803 -0.120993 0.313307 -0.247173 1.39755 0.281121 0.00359459 -0.0666575 0.695939 0.107318 1.14055 0.369219 0.0385623 -0.0825278 0.705747 0.1035 0.940997 0.706042 0.0258507 -0.075255 0.436407 -0.0195348 0.721051 0.560067 0.0962256 0.136007 0.371619 0.248102 0.873231 0.412263 -0.0771453 0.09797 0.142243 0.278453 0.102248 0.859056 0.35245 0.356857 0.12 0.02 0.007447 1 0 0 0" ctrl="0.25 0.55 0 -0.95 1.35 0.25 0 -0.0148848 -0.215747 -0.0844002 1.0822 -0.0955546 0.0512988 -0.138497 -0.0471726 0.304083 -0.224302 1.39758 0.281248 -0.0335226 0.0134683 0.68188 0.127454 1.13681 0.368999 0.000490252 0.026113 0.698829 0.142278 0.941476 0.706615 4.47035e-09 0 0.43 0 0.72 0.56"/>
   </keyframe>
 </mujoco>

@@ -228,18 +228,18 @@
   </actuator>
 
   <sensor>
-    <framepos objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_pos"/>
-    <framequat objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_quat"/>
-    <framelinvel objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_linvel"/>
-    <frameangvel objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_angvel"/>
-    <framepos objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_pos"/>
-    <framequat objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_quat"/>
-    <framelinvel objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_linvel"/>
-    <frameangvel objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_angvel"/>
-    <framepos objtype="body" objname="object0" reftype="body" refname="palm" name="object0_pos"/>
-    <framequat objtype="body" objname="object0" reftype="body" refname="palm" name="object0_quat"/>
-    <framelinvel objtype="body" objname="object0" reftype="body" refname="palm" name="object0_linvel"/>
-    <frameangvel objtype="body" objname="object0" reftype="body" refname="palm" name="object0_angvel"/>
+    <framepos objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_pos"/>
+    <framequat objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_quat"/>
+    <framelinvel objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_linvel"/>
+    <frameangvel objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_angvel"/>
+    <framepos objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_pos"/>
+    <framequat objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_quat"/>
+    <framelinvel objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_linvel"/>
+    <frameangvel objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_angvel"/>
+    <framepos objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_pos"/>
+    <framequat objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_quat"/>
+    <framelinvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_linvel"/>
+    <frameangvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_angvel"/>
     <touch site="thumb_pad" name="thumb_touch"/>
     <touch site="index_pad" name="index_touch"/>
     <touch site="middle_pad" name="middle_touch"/>
@@ -248,6 +248,6 @@
   </sensor>
 
   <keyframe>
-    <key name="grip" qpos="0.250006 0.556706 -0.000184383 -0.947784 1.3492 0.250545 -0.0010894 0.470818 -0.0650998 -0.037984 0.617405 -0.0440119 0.790752 0.011052 -0.0220297 0.689448 -0.0112321 0.954955 0.742017 0.0110491 -0.0177192 0.689487 -0.00801006 0.954701 0.741601 0.00837669 -0.0204546 1.11588 -0.0155157 1.34931 1.04974 0.00568026 -0.0135006 0.919696 -0.00703109 1.16988 0.909845 0.0734892 0.100265 0.373398 0.196822 0.849997 0.460705 0.16284 0.0415571 0.112918 0.311973 0.0510661 0.808902 0.585717 0.00250439 0.12 0.02 0.007447 1 0 0 0" ctrl="0.250005 0.553303 -8.85662e-05 -0.948916 1.34961 0.25026 -0.000531491 0.464664 -0.0684754 -0.0395416 0.614528 -0.0461009 0.790461 0.00517283 -0.0101797 0.686289 -0.00509973 0.95448 0.742012 0.00550227 -0.0113306 0.686518 -0.00625449 0.954485 0.741998 0.00392 -0.00764325 1.11419 -0.0049441 1.34977 1.04987 0.00285011 -0.00674363 0.918621 -0.00351252 1.16995 0.909923"/>
+    <key name="grip" qpos="0.25 0.553439 -6.4442e-05 -0.94884 1.34972 0.250253 -0.0006447 0.118182 -0.210442 0.0794863 1.05606 -0.0631579 0.24068 -0.146397 0.00137582 -0.0105181 -0.351265 1.80002 0.382372 -0.14528 0.0550156 0.357362 -0.110793 1.80029 0.316041 -0.0944521 -0.0343654 0.376649 0.038035 1.78807 0.700356 0.00327645 -0.00879129 0.43155 -0.00405559 0.720329 0.560043 0.0862445 0.0837266 0.362001 0.149018 0.910805 0.375328 -0.0857699 0.0729809 0.0946676 0.327435 0.118154 0.88958 0.411638 0.158876 0.12 0.02 0.007447 1 0 0 0" ctrl="0.25 0.55 0 -0.95 1.35 0.25 0 0.110704 -0.21392 0.077306 1.05121 -0.0654354 0.240096 -0.149906 0.0127629 -0.0121659 -0.35 1.8 0.382392 -0.149994 0.0545712 0.355075 -0.112856 1.8 0.31596 -0.098116 -0.0106992 0.375626 0.0501668 1.78862 0.700421 4.47035e-09 0 0.43 0 0.72 0.56"/>
   </keyframe>
 </mujoco>

@@ -228,18 +228,18 @@
   </actuator>
 
   <sensor>
-    <framepos objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_pos"/>
-    <framequat objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_quat"/>
-    <framelinvel objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_linvel"/>
-    <frameangvel objtype="body" objname="stick1" reftype="body" refname="palm" name="stick1_angvel"/>
-    <framepos objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_pos"/>
-    <framequat objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_quat"/>
-    <framelinvel objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_linvel"/>
-    <frameangvel objtype="body" objname="stick2" reftype="body" refname="palm" name="stick2_angvel"/>
-    <framepos objtype="body" objname="object0" reftype="body" refname="palm" name="object0_pos"/>
-    <framequat objtype="body" objname="object0" reftype="body" refname="palm" name="object0_quat"/>
-    <framelinvel objtype="body" objname="object0" reftype="body" refname="palm" name="object0_linvel"/>
-    <frameangvel objtype="body" objname="object0" reftype="body" refname="palm" name="object0_angvel"/>
+    <framepos objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_pos"/>
+    <framequat objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_quat"/>
+    <framelinvel objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_linvel"/>
+    <frameangvel objtype="xbody" objname="stick1" reftype="xbody" refname="palm" name="stick1_angvel"/>
+    <framepos objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_pos"/>
+    <framequat objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_quat"/>
+    <framelinvel objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_linvel"/>
+    <frameangvel objtype="xbody" objname="stick2" reftype="xbody" refname="palm" name="stick2_angvel"/>
+    <framepos objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_pos"/>
+    <framequat objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_quat"/>
+    <framelinvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_linvel"/>
+    <frameangvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_angvel"/>
     <touch site="thumb_pad" name="thumb_touch"/>
     <touch site="index_pad" name="index_touch"/>
     <touch site="middle_pad" name="middle_touch"/>

@@ -104,3 +104,22 @@ def test_config_round_trip() -> None:
     assert SceneConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ConfigError, match="unknown scene config keys"):
         SceneConfig.from_dict({"bogus": 1})
+
+
+@pytest.mark.parametrize("morphology", ["standard", "long", "large"])
+def test_ik_grip_keyframe_holds(morphology: str) -> None:
+    """Morphologies with a shipped IK grip (scene/data/grip_<m>.json) hold their sticks in the
+    full scene: native MuJoCo, PD targets of the keyframe, 2 s; measured 5-s tip drifts (mm):
+    standard 2.5 / 12.4, long 1.7 / 0.9, large 4.4 / 2.1."""
+    from mjx_chop.scene.keyframe import load_grip_data
+
+    assert load_grip_data(morphology) is not None
+    m, _ = build(SceneConfig(morphology=morphology))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    tips0 = np.array([d.site(f"{s}_tip").xpos.copy() for s in ("stick1", "stick2")])
+    for _ in range(int(round(2.0 / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+    tips = np.array([d.site(f"{s}_tip").xpos for s in ("stick1", "stick2")])
+    assert np.all(np.linalg.norm(tips - tips0, axis=1) < 0.02)

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.grip.ik import X_RANGE, GripIK
+from mjx_chop.grip.ik import GripIK
 from mjx_chop.grip.styles import enumerate_styles
 from mjx_chop.scene import build, reduced_config
 
@@ -19,7 +19,7 @@ def run(hand: str = "standard", candidates: int = 16, out: str | None = None, se
     ik = GripIK(m, info)
     styles = enumerate_styles(len(ik.fingers))
     rng = np.random.default_rng(seed)
-    x = rng.uniform(*X_RANGE, (len(styles) * candidates, len(ik.fingers))).astype(np.float32)
+    x = rng.uniform(*ik.x_range, (len(styles) * candidates, len(ik.fingers))).astype(np.float32)
     sas = [ik.style_arrays(s) for s in styles for _ in range(candidates)]
     sa = jax.tree.map(lambda *a: jnp.stack(a), *sas)
     batch = len(sas)

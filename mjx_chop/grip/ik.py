@@ -38,6 +38,10 @@ from mjx_chop.scene.layout import StickLayout, default_stick_layout
 IK_Z0 = 0.001  # m, barrier width of the paper's clog(δ, 0.001)
 CLEAR_Z0 = 0.007  # m, barrier width for fingertips that must stay off the sticks
 X_RANGE = (0.02, 0.13)  # m from the rear end: the stick's rear half, where fingers hold it
+# Upper bound of x per morphology: the T-pose fingertips project onto the default sticks at
+# 0.16–0.18 m (standard), 0.21–0.26 m (long fingers) and 0.23–0.36 m (large hand), so the longer
+# hands need to hold further forward; the 26 cm sticks cap it at 0.23 m.
+X_MAX = {"standard": 0.13, "long": 0.18, "large": 0.23, "trifinger": 0.13}
 PENETRATION_WEIGHT = 1e7  # quadratic continuation of the barrier below z = 0 (from a penetrating start)
 RESIDUAL_WEIGHT = 1e6  # per m²: 1 mm of residual costs 1
 REG_WEIGHT = 1e-4  # pull towards the T-pose, per rad²
@@ -121,6 +125,7 @@ class GripIK:
                 normals[i, k] = n / np.linalg.norm(n)
         self.normals = normals
         self.q_tpose = self._tpose(m)
+        self.x_range = (X_RANGE[0], X_MAX.get(info.hand.name, X_RANGE[1]))
 
     # --------------------------------------------------------------- set-up (host)
     def _tpose(self, m: mujoco.MjModel) -> np.ndarray:
@@ -142,7 +147,7 @@ class GripIK:
         a, b = self.kin.capsule_segments(jnp.asarray(self.q_tpose))
         tips = np.asarray(0.5 * (a + b))[self.tip_index]
         x = np.einsum("nkj,kj->nk", tips[:, None, :] - self.layout.rear[None], self.layout.axis)
-        return np.clip(x, *X_RANGE)
+        return np.clip(x, *self.x_range)
 
     def style_arrays(self, style: Style) -> StyleArrays:
         if style.n_fingers != len(self.fingers):
@@ -166,7 +171,7 @@ class GripIK:
         vals = x[..., touching]
         if not np.all(np.isfinite(vals)):
             raise ConfigError(f"x contains NaN or inf for a touching finger: {vals.tolist()}")
-        lo, hi = X_RANGE
+        lo, hi = self.x_range
         bad = vals[(vals < lo) | (vals > hi)]
         if bad.size:
             raise ConfigError(f"x={float(bad.flat[0])!r} m is out of range; allowed: [{lo}, {hi}] m from the stick's rear end")

@@ -24,7 +24,7 @@ from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.bo import BayesOpt, BOConfig
-from mjx_chop.grip.ik import REACHED, X_RANGE, GripIK
+from mjx_chop.grip.ik import REACHED, GripIK
 from mjx_chop.grip.pose import pose_record, write_json
 from mjx_chop.grip.styles import Style, parse_style
 
@@ -181,7 +181,7 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
         raise ConfigError(f"pipeline batch {pipe.batch} != bo.batch {config.bo.batch}")
     style = parse_style(config.style, len(pipe.ik.fingers))
     touching = np.asarray(style.touching)
-    bo = BayesOpt(np.full(len(touching), X_RANGE[0]), np.full(len(touching), X_RANGE[1]), config.bo,
+    bo = BayesOpt(np.full(len(touching), pipe.ik.x_range[0]), np.full(len(touching), pipe.ik.x_range[1]), config.bo,
                   capacity=max(16, config.bo.max_evals + config.bo.batch))
     x_default = pipe.ik.default_x(style)
     total = config.bo.max_evals

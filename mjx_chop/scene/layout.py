@@ -41,7 +41,7 @@ def default_stick_layout(info: SceneInfo) -> StickLayout:
     side = np.array([0.0, 0.5, 0.85])
     side -= side.dot(d2) * d2
     side /= np.linalg.norm(side)
-    rear_overhang = 0.07 * size  # m of stick behind the support point
+    rear_overhang = 0.07 * min(size, 1.0)  # m of stick behind the support (a large hand holds nearer the rear)
     rear2 = support - rear_overhang * d2
     tip2 = rear2 + length * d2
     tip1 = tip2 + 2.1 * r * side
