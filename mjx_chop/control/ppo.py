@@ -80,18 +80,14 @@ class PPOConfig:
                      "minibatch_size", "updates_per_epoch"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
-        if self.unroll_length % self.segment_length:
-            raise ConfigError(f"unroll_length={self.unroll_length} is not a multiple of segment_length="
-                              f"{self.segment_length}")
-        if self.minibatch_size % self.segment_length:
-            raise ConfigError(f"minibatch_size={self.minibatch_size} is not a multiple of segment_length="
-                              f"{self.segment_length}")
-        if self.samples_per_epoch % self.minibatch_size:
-            raise ConfigError(f"num_envs × unroll_length = {self.samples_per_epoch} is not a multiple of "
-                              f"minibatch_size={self.minibatch_size}")
-        if self.num_epochs % self.epochs_per_call:
-            raise ConfigError(f"num_epochs={self.num_epochs} is not a multiple of epochs_per_call="
-                              f"{self.epochs_per_call}")
+        for num, num_name, den, den_name in (
+            (self.unroll_length, "unroll_length", self.segment_length, "segment_length"),
+            (self.minibatch_size, "minibatch_size", self.segment_length, "segment_length"),
+            (self.samples_per_epoch, "num_envs × unroll_length", self.minibatch_size, "minibatch_size"),
+            (self.num_epochs, "num_epochs", self.epochs_per_call, "epochs_per_call"),
+        ):
+            if num % den:  # PPO batch arithmetic: every cut must be whole
+                raise ConfigError(f"{num_name} = {num} is not a multiple of {den_name} = {den}")
 
 
 def paper_budget(**changes: Any) -> PPOConfig:
