@@ -27,7 +27,7 @@ import numpy as np
 from brax.envs.base import Env as BraxEnv, State
 
 from mjx_chop.scene.chopsticks import quat_conj, quat_rotate, quat_x_axis
-from mjx_chop.grip.maneuvers import DEFAULT_MANEUVERS, Maneuver, ManeuverReference, build_references
+from mjx_chop.grip.maneuvers import DEFAULT_MANEUVERS, Maneuver
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, closest_on_segment
 from mjx_chop.scene import SceneConfig, build_spec_with_key
@@ -120,7 +120,7 @@ class Grip:
 
 
 class TrackingEnv:
-    """Host-side structure of the tracking task (model, indices, references)."""
+    """Host-side structure of the tracking task (model, indices, maneuver arm poses)."""
 
     def __init__(self, config: TrackingConfig = TrackingConfig()):
         config.validate()
@@ -130,10 +130,10 @@ class TrackingEnv:
         self.mj_model, self.info = self.base.mj_model, self.base.scene_info
         self.impl = self.base.impl
         self.layout = default_stick_layout(self.info)
-        self.references: ManeuverReference = build_references(
-            self.layout, config.maneuvers, config.scene.ctrl_dt, config.episode_steps * config.scene.ctrl_dt,
-            pad_steps=config.lookahead_frames * config.lookahead_stride + 1,
-        )
+        # Static arm pose of each maneuver (M, 7) rad; references are per grip (``Grip``), sampled
+        # for the episode plus the look-ahead.
+        self.arm_q = jnp.asarray(np.stack([m.arm_pose() for m in config.maneuvers]), jnp.float32)
+        self.n_ref = config.episode_steps + config.lookahead_frames * config.lookahead_stride + 1
         self.kin = HandKinematics.from_model(self.mj_model, self.info)
         fingers = self.info.hand.finger_names
         self.tip_capsules = np.array([self.kin.capsules.index(f"{f}_distal_capsule") for f in fingers])
@@ -205,7 +205,7 @@ class TrackingEnv:
     def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array) -> jax.Array:
         c = self.config
         q = p.qpos[self.base.joint_qadr]
-        q_ref = jnp.concatenate([self.references.arm_q[maneuver], grip.q_hand_ref[maneuver]])
+        q_ref = jnp.concatenate([self.arm_q[maneuver], grip.q_hand_ref[maneuver]])
         parts = [q - q_ref, p.qvel[self.base.joint_dofadr] * 0.1]
         for s in STICK_NAMES:
             for k in ("pos", "quat", "linvel", "angvel"):
@@ -317,9 +317,9 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
     d = mujoco.MjData(m)
     q_named = dict(zip(info.hand_joints, map(float, q_hand)))
     layout_pos = np.stack([env.layout.centre(k) for k in range(2)])
-    n_ref = env.references.stick_pos.shape[1]
+    n_ref = env.n_ref
     init, ctrl_base, q_ref, ref_pos, ref_quat, valid = [], [], [], [], [], []
-    for man, arm_q in zip(c.maneuvers, np.asarray(env.references.arm_q)):
+    for man, arm_q in zip(c.maneuvers, np.asarray(env.arm_q)):
         qpos = grip_qpos(m, info, env.layout, q_named, arm_q=arm_q)
         ctrl = press_targets(m, info, qpos, style.contacts, c.press)
         qpos = soft_release(spec, qpos, ctrl) if c.settle_grip else qpos

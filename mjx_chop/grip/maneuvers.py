@@ -14,9 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat
+from mjx_chop.scene.chopsticks import ChopsticksKinematics
 from mjx_chop.scene.keyframe import ARM_KEYFRAME
-from mjx_chop.scene.layout import StickLayout
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,20 +41,6 @@ DEFAULT_MANEUVERS = (
 )
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class ManeuverReference:
-    """Reference trajectories in the palm frame, stacked over maneuvers (M) and time (T+pad):
-    ``stick_pos`` (M, T+pad, 2, 3) m, ``stick_quat`` (M, T+pad, 2, 4), ``phi`` (M, T+pad) rad,
-    ``tips`` (M, T+pad, 2, 3) m; ``arm_q`` (M, 7) rad, the static arm pose of each."""
-
-    stick_pos: jax.Array
-    stick_quat: jax.Array
-    phi: jax.Array
-    tips: jax.Array
-    arm_q: jax.Array
-
-
 def opening_angles(maneuver: Maneuver, n_steps: int, ctrl_dt: float, duration_s: float) -> np.ndarray:
     """(n_steps,) φ(t) at t = 0, ctrl_dt, … (closed after ``duration_s``)."""
     t = np.arange(n_steps) * ctrl_dt
@@ -69,27 +54,3 @@ def pair_trajectory(kin: ChopsticksKinematics, lower_pos: np.ndarray, lower_quat
     lp = jnp.broadcast_to(jnp.asarray(lower_pos, jnp.float32), phi.shape + (3,))
     lq = jnp.broadcast_to(jnp.asarray(lower_quat, jnp.float32), phi.shape + (4,))
     return kin.sticks(lp, lq, phi)
-
-
-def build_references(layout: StickLayout, maneuvers: tuple[Maneuver, ...] = DEFAULT_MANEUVERS,
-                     ctrl_dt: float = 0.01, duration_s: float = 1.0, pad_steps: int = 31,
-                     kinematics: ChopsticksKinematics | None = None) -> ManeuverReference:
-    """Sample every maneuver at ``ctrl_dt`` for ``duration_s`` (+``pad_steps`` closed frames)."""
-    kin = kinematics or ChopsticksKinematics.from_layout(layout)
-    n = int(round(duration_s / ctrl_dt))
-    lower_pos = jnp.asarray(layout.centre(1), jnp.float32)
-    lower_quat = jnp.asarray(frame_quat(layout.axis[1], np.array([0.0, 0.0, 1.0])), jnp.float32)
-    pos, quat, phis, tips = [], [], [], []
-    for m in maneuvers:
-        phi = jnp.asarray(opening_angles(m, n + pad_steps, ctrl_dt, duration_s), jnp.float32)
-        lp = jnp.broadcast_to(lower_pos, phi.shape + (3,))
-        lq = jnp.broadcast_to(lower_quat, phi.shape + (4,))
-        p, q = kin.sticks(lp, lq, phi)
-        pos.append(p)
-        quat.append(q)
-        phis.append(phi)
-        tips.append(kin.tips(lp, lq, phi))
-    return ManeuverReference(
-        stick_pos=jnp.stack(pos), stick_quat=jnp.stack(quat), phi=jnp.stack(phis), tips=jnp.stack(tips),
-        arm_q=jnp.asarray(np.stack([m.arm_pose() for m in maneuvers]), jnp.float32),
-    )
