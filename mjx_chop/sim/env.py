@@ -26,6 +26,7 @@ from flax import struct
 from mjx_chop.errors import ConfigError
 from mjx_chop.scene import SceneConfig, build
 from mjx_chop.scene.builder import STICK_NAMES
+from mjx_chop.scene.chopsticks import quat_x_axis
 from mjx_chop.sim.backends import Backend, Physics, default_impl, make_backend
 
 
@@ -148,10 +149,10 @@ class ChopsticksEnv:
         """(2, 3) stick tip positions in the palm frame (m)."""
         pos = jnp.stack([self.sensor(p, f"{s}_pos") for s in STICK_NAMES], axis=-2)
         quat = jnp.stack([self.sensor(p, f"{s}_quat") for s in STICK_NAMES], axis=-2)
-        return pos + self._half * _quat_x_axis(quat)
+        return pos + self._half * quat_x_axis(quat)
 
     def _key_tips(self) -> jax.Array:
-        return self._key_stick_pos + self._half * _quat_x_axis(self._key_stick_quat)
+        return self._key_stick_pos + self._half * quat_x_axis(self._key_stick_quat)
 
     def _reward_done(self, p: Physics) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
         tip_err = jnp.linalg.norm(self.stick_tips_in_palm(p) - self._key_tips(), axis=-1)
@@ -218,9 +219,3 @@ def _finite(p: Physics) -> jax.Array:
 
 def _bcast(ok: jax.Array, leaf: jax.Array) -> jax.Array:
     return jnp.reshape(ok, ok.shape + (1,) * (jnp.ndim(leaf) - jnp.ndim(ok)))
-
-
-def _quat_x_axis(q: jax.Array) -> jax.Array:
-    """World x axis of a unit quaternion (w, x, y, z), shape (..., 4) → (..., 3)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
