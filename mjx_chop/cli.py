@@ -9,6 +9,7 @@ import time
 from collections.abc import Sequence
 
 from mjx_chop.errors import ConfigError
+from mjx_chop.io import write_json
 
 MODELS_DIR = "models"
 RESULTS_DIR = os.path.join("experiments", "results")
@@ -206,7 +207,7 @@ def cmd_pose(args: argparse.Namespace) -> int:
     drift = P.hold_drift(spec_red, m_red, ik.info, P.scene_qpos(m_red, ik, q), style, args.hold)
     record["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
     stem = os.path.join(args.out_dir, f"pose_{args.hand}_{style.key}")
-    P.write_json(record, stem + ".json")
+    write_json(record, stem + ".json")
     save_png(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), label=f"{style} {style.name}"), stem + ".png")
     res = ", ".join(f"{f} {1000 * v:.2f}" for f, v in record["residual_m"].items())
     pen = ", ".join(f"{f} {1000 * v:.2f}" for f, v in record["penetration_m"].items())
@@ -241,7 +242,7 @@ def cmd_poses(args: argparse.Namespace) -> int:
               f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}")
         images.append(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
     out = save_png(P.contact_sheet(images, columns=3), args.out)
-    P.write_json({"hand": args.hand, "poses": records}, os.path.splitext(out)[0] + ".json")
+    write_json({"hand": args.hand, "poses": records}, os.path.splitext(out)[0] + ".json")
     print(f"wrote {out}")
     return 0
 
@@ -261,7 +262,7 @@ def cmd_keyframes(args: argparse.Namespace) -> int:
                           f"(residual mm: {', '.join(f'{f} {1e3 * v:.1f}' for f, v in record['residual_m'].items())}); "
                           "no grip file written")
     keep = {k: record[k] for k in ("style", "name", "hand", "x_m", "q_rad", "residual_m", "penetration_m")}
-    path = P.write_json({**keep, "generated_by": f"mjx-chop keyframes --hand {args.hand} --style {args.style}"},
+    path = write_json({**keep, "generated_by": f"mjx-chop keyframes --hand {args.hand} --style {args.style}"},
                         grip_data_path(args.hand))
     print(f"wrote {path}")
     return 0

@@ -20,12 +20,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_chop.io import atomic_write_bytes, atomic_write_text, write_json
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.bo import BayesOpt, BOConfig
 from mjx_chop.grip.ik import REACHED, GripIK
-from mjx_chop.grip.pose import pose_record, write_json
+from mjx_chop.grip.pose import pose_record
 from mjx_chop.grip.styles import Style, parse_style
 
 CHECKPOINT = "checkpoint.json"
@@ -128,20 +129,6 @@ class GripPipeline:
         return jax.tree.map(np.asarray, ev), curves, ts
 
 
-def _atomic_write_text(path: str, text: str) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
-def _atomic_write_bytes(path: str, data: bytes) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
-
-
 def load_checkpoint(out_dir: str, config: GripRunConfig) -> list[dict]:
     """History from ``out_dir/checkpoint.json`` ([] if none). A checkpoint written for another
     config, or one that cannot be parsed, is refused with the reason."""
@@ -239,7 +226,7 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
             log(f"[{record['k']}/{total}] score {record['score']:.5f}  best {best_before:.5f}  "
                 f"x={np.round(xs[i][touching], 3).tolist()}  survived {record['survived_steps']}  "
                 f"{seconds / q:.0f} s")
-        _atomic_write_text(os.path.join(out_dir, CHECKPOINT),
+        atomic_write_text(os.path.join(out_dir, CHECKPOINT),
                            json.dumps({"config": config.to_dict(), "history": history}))
     if artifacts and len(history) >= total:
         write_artifacts(config, out_dir, history, pipe)
@@ -252,7 +239,7 @@ def _save_best(out_dir: str, ts: Any, i: int, ev: Any, record: dict) -> None:
 
     state = {"normalizer": jax.tree.map(lambda a: np.asarray(a[i]), ts.normalizer),
              "params": jax.tree.map(lambda a: np.asarray(a[i]), ts.params)}
-    _atomic_write_bytes(os.path.join(out_dir, "best_policy.msgpack"), serialization.msgpack_serialize(
+    atomic_write_bytes(os.path.join(out_dir, "best_policy.msgpack"), serialization.msgpack_serialize(
         serialization.to_state_dict(state)))
     tmp = os.path.join(out_dir, "best_rollout.tmp.npz")
     np.savez_compressed(tmp, qpos=ev.qpos[i], k=record["k"])

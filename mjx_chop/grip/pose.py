@@ -1,9 +1,6 @@
 """Grip poses as records and pictures: IK results → full-scene qpos, JSON, rendered PNGs."""
 from __future__ import annotations
 
-import json
-import os
-
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -51,16 +48,6 @@ def pose_record(ik: GripIK, style: Style, x: np.ndarray, result: IKResult, index
             "axis": ik.layout.axis.tolist(),
         },
     }
-
-
-def write_json(record: dict, path: str) -> str:
-    """Atomic JSON write (tmp file + rename)."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(record, f, indent=2)
-    os.replace(tmp, path)
-    return path
 
 
 def render_pose(m: mujoco.MjModel, qpos: np.ndarray, width: int = 360, height: int = 360,
