@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from mjx_chop.errors import ConfigError
+from mjx_chop.rotations import rot_axis_angle
 from mjx_chop.scene.builder import SceneInfo
 
 _EPS = 1e-9
@@ -54,12 +55,6 @@ def _quat_to_mat(q: jax.Array) -> jax.Array:
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ])
-
-
-def _axis_angle(axis: jax.Array, angle: jax.Array) -> jax.Array:
-    """Rotation matrix about unit ``axis`` by ``angle`` (Rodrigues)."""
-    k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return jnp.eye(3) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * (k @ k)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,7 +126,7 @@ class HandKinematics:
             p = p0 + r0 @ jnp.asarray(self._pos[i])
             r = r0 @ _quat_to_mat(jnp.asarray(self._quat[i]))
             for qi, axis in self._joints[i]:
-                r = r @ _axis_angle(jnp.asarray(axis), q[qi])
+                r = r @ rot_axis_angle(jnp.asarray(axis), q[qi])
             pos.append(p)
             rot.append(r)
         return jnp.stack(pos), jnp.stack(rot)

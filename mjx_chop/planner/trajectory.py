@@ -50,47 +50,61 @@ class PathResult(NamedTuple):
     min_clearance: jax.Array  # () m, of the carried points over the samples
 
 
-def _carried_points(pos: jax.Array, quat: jax.Array, offsets: jax.Array) -> jax.Array:
-    """World points (N, P, 3) carried rigidly by a frame at pos (N, 3), quat (N, 4)."""
-    return pos[:, None, :] + quat_rotate(quat[:, None, :], offsets[None, :, :])
-
-
-def clearance(points: jax.Array, obstacles: Obstacles, radius: float) -> jax.Array:
-    """(...,) smallest distance of spheres of ``radius`` at points (..., 3) to any obstacle."""
+def clearance(points: jax.Array, obstacles: Obstacles, radius: jax.Array | float) -> jax.Array:
+    """(...,) smallest distance of spheres of ``radius`` (scalar, or one per point, broadcast
+    against points[..., 0]) at points (..., 3) to any obstacle."""
+    radius = jnp.asarray(radius)
     table = points[..., 2] - obstacles.table_z - radius
-    d = jnp.linalg.norm(points[..., None, :] - obstacles.centres, axis=-1) - obstacles.radii - radius
+    d = jnp.linalg.norm(points[..., None, :] - obstacles.centres, axis=-1) - obstacles.radii - radius[..., None]
     return jnp.minimum(table, jnp.min(d, axis=-1, initial=jnp.inf))
 
 
-def path_cost(inner: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: jax.Array,
-              offsets: jax.Array, obstacles: Obstacles, radius: float, margin: float,
-              n_samples: int, barrier_weight: float) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
-    control = jnp.concatenate([p0[None], inner.reshape(2, 3), p3[None]])
+def carried_offsets(q0: jax.Array, q3: jax.Array, offsets: jax.Array, n_samples: int) -> jax.Array:
+    """(n_samples, P, 3) offsets (P, 3) of the carried points rotated by the slerp q0 → q3 at the
+    path's samples; fixed during the optimization (the orientation path does not depend on it)."""
     t = jnp.linspace(0.0, 1.0, n_samples)
-    pos = bezier(control, t)
     quat = quat_slerp(jnp.broadcast_to(q0, (n_samples, 4)), jnp.broadcast_to(q3, (n_samples, 4)), t)
+    return quat_rotate(quat[:, None, :], offsets[None, :, :])
+
+
+def path_cost(inner: jax.Array, p0: jax.Array, p3: jax.Array, rotated: jax.Array, obstacles: Obstacles,
+              radius: jax.Array | float, margin: float,
+              barrier_weight: float) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+    """Length + barrier_weight · mean clog of the carried points' clearance, for inner control
+    points (6,); ``rotated`` from ``carried_offsets``. Returns (cost, (length m, min clearance m))."""
+    control = jnp.concatenate([p0[None], inner.reshape(2, 3), p3[None]])
+    pos = bezier(control, jnp.linspace(0.0, 1.0, rotated.shape[0]))
     length = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1))
-    clear = clearance(_carried_points(pos, quat, offsets), obstacles, radius)
-    barrier = jnp.mean(jax.vmap(jax.vmap(lambda z: clog(z, margin)))(clear))
+    clear = clearance(pos[:, None, :] + rotated, obstacles, radius)
+    barrier = jnp.mean(clog(clear, margin))
     return length + barrier_weight * barrier, (length, jnp.min(clear))
 
 
 def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: jax.Array, offsets: jax.Array,
-              obstacles: Obstacles, radius: float = 0.004, margin: float = 0.01, n_samples: int = 64,
+              obstacles: Obstacles, radius: jax.Array | float = 0.004, margin: float = 0.01, n_samples: int = 64,
               n_starts: int = 8, iterations: int = 100, barrier_weight: float = 1.0,
-              lift: float = 0.1) -> PathResult:
+              lift: float = 0.1, linesearch: str = "zoom") -> PathResult:
     """Optimize the two inner control points from ``n_starts`` starts (straight line + random
-    lifts up to ``lift`` m), keep the cheapest."""
+    lifts up to ``lift`` m), keep the cheapest. ``linesearch``: "zoom" (strong Wolfe, optax's
+    default for L-BFGS) or "backtracking" (Armijo; fewer cost evaluations per iteration)."""
     straight = jnp.stack([p0 + (p3 - p0) / 3.0, p0 + 2.0 * (p3 - p0) / 3.0])
     noise = jax.random.uniform(key, (n_starts, 2, 3), minval=-0.5, maxval=1.0) * lift
     noise = noise.at[0].set(0.0)
     noise = noise * jnp.array([0.3, 0.3, 1.0])  # mostly upwards
     starts = (straight[None] + noise).reshape(n_starts, 6)
 
-    def objective(v):
-        return path_cost(v, p0, p3, q0, q3, offsets, obstacles, radius, margin, n_samples, barrier_weight)[0]
+    rotated = carried_offsets(q0, q3, offsets, n_samples)
 
-    opt = optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=8))
+    def objective(v):
+        return path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight)[0]
+
+    if linesearch == "zoom":
+        search = optax.scale_by_zoom_linesearch(max_linesearch_steps=8)
+    elif linesearch == "backtracking":
+        search = optax.scale_by_backtracking_linesearch(max_backtracking_steps=8, store_grad=True)
+    else:
+        raise ValueError(f"linesearch {linesearch!r}; allowed: zoom, backtracking")
+    opt = optax.lbfgs(linesearch=search)
     value_and_grad = optax.value_and_grad_from_state(objective)
 
     def run(v0):
@@ -100,8 +114,7 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
             updates, state = opt.update(grad, state, v, value=value, grad=grad, value_fn=objective)
             return (optax.apply_updates(v, updates), state), None
         (v, _), _ = jax.lax.scan(step, (v0, opt.init(v0)), None, length=iterations)
-        cost, (length, min_clear) = path_cost(v, p0, p3, q0, q3, offsets, obstacles, radius, margin, n_samples,
-                                              barrier_weight)
+        cost, (length, min_clear) = path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight)
         return v, cost, length, min_clear
 
     vs, costs, lengths, clears = jax.vmap(run)(starts)

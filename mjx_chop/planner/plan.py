@@ -1,0 +1,366 @@
+"""The motion planner: grasp selection → chopstick paths → 100 Hz trajectory with the arm IK
+(paper §6, §7.2.2; SPEC §6). One jitted program per (config, throw) answers a query.
+
+World frame: z up, table top z = 0 (scene/builder.py). A query holds the object (shape, CoM
+position, yaw), the target CoM position, the current lower-stick pose and arm angles, and other
+objects as sphere obstacles. Phases (``PHASES``):
+
+0 approach — Bézier path from the current lower-stick pose to the grasp pose (tips open);
+1 grasp    — tips close on the object (φ → φ_grasp) in ``close_s``;
+2 relocate — Bézier path carrying the object to the target (or, for a throw, to the wind-up);
+3 throw    — (throws only) constant acceleration from rest to the release velocity;
+4 release  — the tips open (φ → φ_open); a thrown object flies as a projectile, no drag.
+
+Grasp selection: configuration network → top-k bins (object frame) → world poses by the
+object's yaw → reachability network × continuity exp(−5 Θ) × p_config; the best candidate whose
+grasp and final poses the analytic arm IK confirms is planned, otherwise the result says
+``unreachable``. Every step's arm angles come from the arm IK with the previous step as
+reference (continuity); a step the IK cannot reach makes the plan ``unreachable``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_chop.errors import ConfigError
+from mjx_chop.planner import arm_ik
+from mjx_chop.planner import networks as N
+from mjx_chop.planner.grasp import EulerGrid, GraspGeometry, ObjectShape, rest_height, shape_features, surface_along
+from mjx_chop.planner.reach import GripFrame, reach_features
+from mjx_chop.planner.trajectory import Obstacles, bezier, plan_path
+from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_z
+from mjx_chop.scene.chopsticks import quat_angle, quat_slerp
+
+PHASES = ("approach", "grasp", "relocate", "throw", "release")
+STATUS = ("ok", "no reachable grasp", "target unreachable", "path leaves the arm's reach", "trajectory too long",
+          "non-finite result")
+GRAVITY = 9.81  # m/s²
+TABLE_XY = ((-0.35, 0.55), (-0.45, 0.45))  # table top extent (m), scene/builder.py
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Everything that changes a plan (saved with it)."""
+
+    top_k: int = 10  # n_c candidates from the configuration network (paper)
+    continuity_gain: float = 5.0  # ξ = exp(−gain Θ) (paper)
+    speed: float = 0.25  # m/s along the paths (paper)
+    min_phase_s: float = 0.2  # shortest approach/relocate (s)
+    close_s: float = 0.2
+    release_s: float = 0.3
+    open_extra: float = 0.08  # rad of opening beyond the object's width while approaching/releasing
+    squeeze: float = 0.01  # rad closed beyond touching (the tracker presses)
+    dt: float = 0.01  # s, 100 Hz
+    max_steps: int = 800  # fixed trajectory length (8 s); longer plans are refused
+    # Path optimization budget. Defaults are the real-time setting measured on the 2-core CPU
+    # (≈17 ms per query); ``FINE`` is the thorough one (cost sampled at ≤10 ms, 8 starts).
+    path_samples: int = 48  # cost integration points per path
+    path_starts: int = 4
+    path_iterations: int = 15
+    path_linesearch: str = "backtracking"
+    margin: float = 0.01  # m, clog barrier margin
+    n_swivel: int = 32  # arm IK swivel samples
+    throw_lift: float = 0.12  # m, release point above the grasp point
+    throw_swing: float = 0.08  # m, length of the accelerating throw segment
+
+
+FINE = PlannerConfig(path_samples=120, path_starts=8, path_iterations=60, path_linesearch="zoom", n_swivel=64)
+BUDGETS = {"fast": PlannerConfig(), "fine": FINE}
+
+
+class PlanQuery(NamedTuple):
+    shape: ObjectShape
+    object_pos: jax.Array  # (3,) m, CoM
+    object_yaw: jax.Array  # () rad
+    target_pos: jax.Array  # (3,) m, CoM target (landing point for throws)
+    stick_pos: jax.Array  # (3,) m, current lower-stick centre
+    stick_quat: jax.Array  # (4,) current lower-stick orientation
+    stick_phi: jax.Array  # () rad, current opening
+    arm_q: jax.Array  # (7,) rad, current arm angles
+    obstacles: Obstacles  # other objects (spheres) and the table
+
+
+class Trajectory(NamedTuple):
+    """Fixed length L = max_steps at dt; entries past ``n_steps`` repeat the last valid one."""
+
+    time: jax.Array  # (L,) s
+    arm_q: jax.Array  # (L, 7) rad
+    arm_reachable: jax.Array  # (L,) bool
+    stick_pos: jax.Array  # (L, 2, 3) m, centres (0 upper, 1 lower)
+    stick_quat: jax.Array  # (L, 2, 4)
+    phi: jax.Array  # (L,) rad opening
+    object_pos: jax.Array  # (L, 3) m
+    object_quat: jax.Array  # (L, 4)
+    object_vel: jax.Array  # (L, 3) m/s
+    phase: jax.Array  # (L,) int32 index into PHASES
+    contact: jax.Array  # (L, 2) bool, tips on the object (upper, lower)
+    n_steps: jax.Array  # () int32
+
+
+class PlanResult(NamedTuple):
+    trajectory: Trajectory
+    status: jax.Array  # () int32 index into STATUS
+    candidate_bins: jax.Array  # (k,)
+    p_config: jax.Array  # (k,)
+    p_reach: jax.Array  # (k,)
+    continuity: jax.Array  # (k,)
+    ik_ok: jax.Array  # (k,) bool: grasp and final pose reachable by the arm IK
+    chosen: jax.Array  # () index into the candidates
+    durations: jax.Array  # (5,) s per phase
+    path_length: jax.Array  # (2,) m: approach, relocate
+    path_clearance: jax.Array  # (2,) m: least clearance of the carried sticks' points
+    release_velocity: jax.Array  # (3,) m/s (zeros unless throw)
+
+
+def _yaw_quat(yaw: jax.Array) -> jax.Array:
+    return jnp.stack([jnp.cos(0.5 * yaw), 0.0 * yaw, 0.0 * yaw, jnp.sin(0.5 * yaw)])
+
+
+def _smooth(u: jax.Array) -> jax.Array:
+    return u * u * (3.0 - 2.0 * u)
+
+
+class Planner:
+    """Static planner structure (geometry, grid, network weights) and its jitted programs."""
+
+    def __init__(self, geom: GraspGeometry, frame: GripFrame, config_params: Any, reach_params: Any,
+                 config: PlannerConfig = PlannerConfig(), grid: EulerGrid = EulerGrid()):
+        self.geom, self.frame, self.config, self.grid = geom, frame, config, grid
+        self.params = (config_params, reach_params)
+        self.kin = geom.kinematics
+        self._plan = jax.jit(self._plan_impl, static_argnames=("throw",))
+
+    @classmethod
+    def from_shipped(cls, config: PlannerConfig = PlannerConfig(), morphology: str = "standard",
+                     weights_dir: str = N.DATA_DIR) -> "Planner":
+        from mjx_chop.planner.datasets import grasp_setup
+
+        geom, frame = grasp_setup(morphology)
+        import os
+
+        c = N.load(N.CONFIG_NET, os.path.join(weights_dir, "config_net.msgpack"))
+        r = N.load(N.REACH_NET, os.path.join(weights_dir, "reach_net.msgpack"))
+        return cls(geom, frame, c, r, config)
+
+    # ------------------------------------------------------------ stages (pure)
+    def stick_offsets(self, phi: jax.Array) -> jax.Array:
+        """(4, 3) points carried by the lower stick's frame: both tips and 4 cm behind them."""
+        pos, quat = self.kin.sticks(jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0]), phi)
+        axes = quat_to_mat(quat)[:, :, 0]
+        tips = pos + self.kin.half_length * axes
+        return jnp.concatenate([tips, tips - 0.04 * axes])
+
+    def grasp_candidates(self, params, query: PlanQuery) -> dict[str, jax.Array]:
+        """Top-k configurations in the world with their scores and IK checks."""
+        cfg = self.config
+        config_params, reach_params = params
+        probs = N.apply(N.CONFIG_NET, config_params, shape_features(query.shape))
+        p_config, bins = jax.lax.top_k(probs, cfg.top_k)
+        rot_obj = euler_zyx_to_mat(self.grid.centre(bins))  # (k, 3, 3) in the object frame
+        rot = rot_z(query.object_yaw) @ rot_obj
+        d_obj = rot_obj @ jnp.asarray(self.geom.tip_dir)
+        s, _ = jax.vmap(surface_along, in_axes=(None, 0))(query.shape, d_obj)
+        phi_touch = self.geom.opening(2.0 * s)
+        phi_grasp = phi_touch - cfg.squeeze
+        tips = jax.vmap(lambda p: self.kin.tips(jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0]), p))(phi_touch)
+        mid = 0.5 * (tips[:, 0] + tips[:, 1])  # (k, 3) tips' midpoint in the lower frame
+        pos = query.object_pos - jnp.einsum("kij,kj->ki", rot, mid)
+        shift = query.target_pos - query.object_pos
+        p_reach = N.apply(N.REACH_NET, reach_params, reach_features(pos, rot))
+        quat = mat_to_quat(rot)
+        continuity = jnp.exp(-cfg.continuity_gain * quat_angle(quat, query.stick_quat[None]))
+        score = p_config * p_reach * continuity
+        grasp_ok = jax.vmap(lambda p, r: self.frame.arm_solution(p, r, n_swivel=cfg.n_swivel).reachable)(pos, rot)
+        final_ok = jax.vmap(lambda p, r: self.frame.arm_solution(p + shift, r, n_swivel=cfg.n_swivel).reachable)(
+            pos, rot)
+        return {"bins": bins, "p_config": p_config, "p_reach": p_reach, "continuity": continuity, "score": score,
+                "pos": pos, "quat": quat, "phi_touch": phi_touch, "phi_grasp": phi_grasp, "grasp_ok": grasp_ok,
+                "final_ok": final_ok}
+
+    def _release_state(self, query: PlanQuery, grasp_pos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Throw: release CoM position, release velocity (45° launch), flight time."""
+        release = query.object_pos + jnp.array([0.0, 0.0, self.config.throw_lift])
+        delta = query.target_pos - release
+        horizontal = jnp.linalg.norm(delta[:2])
+        # 45°: v_z = v_h, range R = v_h T, Δz = v_h T − g T²/2  ⇒  T = sqrt(2 (R − Δz) / g)
+        flight = jnp.sqrt(2.0 * jnp.maximum(horizontal - delta[2], 1e-6) / GRAVITY)
+        v_h = horizontal / flight
+        direction = delta[:2] / jnp.maximum(horizontal, 1e-9)
+        velocity = jnp.concatenate([v_h * direction, v_h[None]])
+        return release, velocity, flight
+
+    def _plan_impl(self, params, query: PlanQuery, key: jax.Array, throw: bool = False) -> PlanResult:
+        cfg = self.config
+        cand = self.grasp_candidates(params, query)
+        usable = cand["grasp_ok"] & (cand["final_ok"] | throw)
+        chosen = jnp.argmax(jnp.where(usable, cand["score"], -1.0))
+        grasp_pos, grasp_quat = cand["pos"][chosen], cand["quat"][chosen]
+        phi_grasp, phi_touch = cand["phi_grasp"][chosen], cand["phi_touch"][chosen]
+        phi_open = phi_touch + cfg.open_extra
+        obj_in_stick = quat_to_mat(grasp_quat).T @ (query.object_pos - grasp_pos)  # CoM in the grasp frame
+
+        if throw:
+            release_com, release_vel, flight = self._release_state(query, grasp_pos)
+            swing_s = jnp.ceil(2.0 * cfg.throw_swing / jnp.maximum(jnp.linalg.norm(release_vel), 1e-6) / cfg.dt) * cfg.dt
+            windup_com = release_com - 0.5 * release_vel * swing_s
+            relocate_end = grasp_pos + (windup_com - query.object_pos)
+        else:
+            release_vel, flight, swing_s = jnp.zeros(3), jnp.zeros(()), jnp.zeros(())
+            release_com = query.target_pos
+            relocate_end = grasp_pos + (query.target_pos - query.object_pos)
+
+        # Paths: approach (sticks open, table + other objects) and relocate (object carried), vmapped.
+        r_stick = self.geom.stick_radius
+        open_pts = self.stick_offsets(phi_open)
+        open_pts = jnp.concatenate([open_pts, open_pts[1:2]])  # padded to the relocate's 5 points
+        carry_pts = jnp.concatenate([self.stick_offsets(phi_grasp), obj_in_stick[None]])
+        radius_obj = 0.98 * rest_height(query.shape)  # the object starts and ends resting on the table
+        radii = jnp.stack([jnp.full(5, r_stick), jnp.full(5, r_stick).at[4].set(radius_obj)])
+        offsets = jnp.stack([open_pts, carry_pts])
+        starts = jnp.stack([query.stick_pos, grasp_pos])
+        ends = jnp.stack([grasp_pos, relocate_end])
+        q_starts = jnp.stack([query.stick_quat, grasp_quat])
+        q_ends = jnp.stack([grasp_quat, grasp_quat])
+
+        def one_path(k, p0, p3, q0, q3, off, rad):
+            return plan_path(k, p0, p3, q0, q3, off, query.obstacles, rad, cfg.margin, cfg.path_samples,
+                             cfg.path_starts, cfg.path_iterations, linesearch=cfg.path_linesearch)
+
+        paths = jax.vmap(one_path)(jax.random.split(key, 2), starts, ends, q_starts, q_ends, offsets, radii)
+        lengths = paths.length
+        durations = jnp.stack([
+            jnp.maximum(lengths[0] / cfg.speed, cfg.min_phase_s), jnp.asarray(cfg.close_s),
+            jnp.maximum(lengths[1] / cfg.speed, cfg.min_phase_s), swing_s,
+            jnp.asarray(cfg.release_s) + (flight if throw else 0.0),
+        ])
+        edges = jnp.concatenate([jnp.zeros(1), jnp.cumsum(durations)])
+        total = edges[-1]
+        n_steps = jnp.floor(total / cfg.dt + 1e-6).astype(jnp.int32) + 1
+
+        time = jnp.arange(cfg.max_steps) * cfg.dt
+        t = jnp.minimum(time, total)
+        phase = jnp.clip(jnp.searchsorted(edges, t, side="right") - 1, 0, 4)
+        phase = jnp.where((phase == 3) & (durations[3] <= 0), 4, phase)
+        local = t - edges[phase]
+        u = jnp.clip(local / jnp.maximum(durations[phase], 1e-9), 0.0, 1.0)
+
+        pos_app = bezier(paths.control[0], u)
+        pos_rel = bezier(paths.control[1], u)
+        q_app = quat_slerp(jnp.broadcast_to(query.stick_quat, (cfg.max_steps, 4)),
+                           jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4)), u)
+        q_grasp = jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4))
+        if throw:
+            accel = release_vel / jnp.maximum(swing_s, 1e-9)
+            pos_throw = relocate_end + 0.5 * accel * (local[:, None] ** 2)
+            release_stick = relocate_end + 0.5 * release_vel * swing_s
+        else:
+            pos_throw = jnp.broadcast_to(relocate_end, (cfg.max_steps, 3))
+            release_stick = relocate_end
+        sel = lambda a, b, c, d, e: jnp.select(  # noqa: E731
+            [phase[:, None] == 0, phase[:, None] == 1, phase[:, None] == 2, phase[:, None] == 3], [a, b, c, d], e)
+        lower_pos = sel(pos_app, jnp.broadcast_to(grasp_pos, pos_app.shape), pos_rel, pos_throw,
+                        jnp.broadcast_to(release_stick, pos_app.shape))
+        lower_quat = jnp.where(phase[:, None] == 0, q_app, q_grasp)
+        phi_now = query.stick_phi
+        phi = jnp.select([phase == 0, phase == 1, phase == 4],
+                         [phi_now + (phi_open - phi_now) * _smooth(u), phi_open + (phi_grasp - phi_open) * _smooth(u),
+                          phi_grasp + (phi_open - phi_grasp) * _smooth(jnp.clip(local / cfg.release_s, 0.0, 1.0))],
+                         phi_grasp)
+        stick_pos, stick_quat = self.kin.sticks(lower_pos, lower_quat, phi)
+
+        # Object: at rest until grasped, carried by the lower stick, then at the target / in flight.
+        carried = lower_pos + jnp.einsum("lij,j->li", quat_to_mat(lower_quat), obj_in_stick)
+        obj_quat0 = _yaw_quat(query.object_yaw)
+        if throw:
+            tf = jnp.clip(local, 0.0, flight)[:, None]
+            flying = release_com + release_vel * tf + 0.5 * jnp.array([0.0, 0.0, -GRAVITY]) * tf ** 2
+            fly_vel = jnp.where(local[:, None] < flight, release_vel + jnp.array([0.0, 0.0, -GRAVITY]) * tf, 0.0)
+            after = flying
+            throw_vel = release_vel / jnp.maximum(swing_s, 1e-9) * local[:, None]
+        else:
+            after = jnp.broadcast_to(query.target_pos, (cfg.max_steps, 3))
+            fly_vel = jnp.zeros((cfg.max_steps, 3))
+            throw_vel = jnp.zeros((cfg.max_steps, 3))
+        object_pos = sel(jnp.broadcast_to(query.object_pos, carried.shape), jnp.broadcast_to(query.object_pos, carried.shape),
+                         carried, carried, after)
+        fd_vel = jnp.concatenate([jnp.diff(carried, axis=0) / cfg.dt, jnp.zeros((1, 3))])
+        object_vel = sel(jnp.zeros_like(carried), jnp.zeros_like(carried), fd_vel, throw_vel, fly_vel)
+        object_quat = jnp.broadcast_to(obj_quat0, (cfg.max_steps, 4))
+        in_contact = (phase == 2) | (phase == 3) | ((phase == 1) & (u >= 1.0))
+        contact = jnp.stack([in_contact, in_contact], axis=-1)
+
+        # Arm along the path, continuity through the previous step's solution.
+        rots = quat_to_mat(lower_quat)
+
+        # All swivel solutions at once (vmapped), then a cheap scan picks the one nearest the last.
+        cands = jax.vmap(lambda p, r: self.frame.arm_candidates(p, r, cfg.n_swivel))(lower_pos, rots)
+
+        def arm_step(q_prev, c):
+            q, ok = arm_ik.pick(c, q_prev)
+            return jnp.where(ok, q, q_prev), (q, ok)
+
+        _, (arm_q, arm_ok) = jax.lax.scan(arm_step, query.arm_q, cands)
+        valid = jnp.arange(cfg.max_steps) < n_steps
+        all_reach = jnp.all(arm_ok | ~valid)
+        finite = jnp.all(jnp.isfinite(stick_pos)) & jnp.all(jnp.isfinite(arm_q))
+        status = jnp.select(
+            [~jnp.any(cand["grasp_ok"]), ~jnp.any(usable), n_steps > cfg.max_steps, ~finite, ~all_reach],
+            [1, 2, 4, 5, 3], 0).astype(jnp.int32)
+        traj = Trajectory(time=time, arm_q=arm_q, arm_reachable=arm_ok, stick_pos=stick_pos, stick_quat=stick_quat,
+                          phi=phi, object_pos=object_pos, object_quat=object_quat, object_vel=object_vel,
+                          phase=phase.astype(jnp.int32), contact=contact, n_steps=jnp.minimum(n_steps, cfg.max_steps))
+        stick_clear = paths.min_clearance
+        return PlanResult(trajectory=traj, status=status, candidate_bins=cand["bins"], p_config=cand["p_config"],
+                          p_reach=cand["p_reach"], continuity=cand["continuity"], ik_ok=usable, chosen=chosen,
+                          durations=durations, path_length=lengths, path_clearance=stick_clear,
+                          release_velocity=release_vel)
+
+    # ------------------------------------------------------------ host API
+    def plan(self, query: PlanQuery, key: jax.Array | None = None, throw: bool = False) -> PlanResult:
+        """Plan one query (validated first); the result's ``status`` says whether it is usable."""
+        validate_query(query, throw)
+        key = jax.random.PRNGKey(0) if key is None else key
+        return self._plan(self.params, query, key, throw=throw)
+
+
+def validate_query(query: PlanQuery, throw: bool = False) -> None:
+    """Refuse NaN poses, objects outside the size table, objects or targets off the table."""
+    from mjx_chop.planner.grasp import check_shape
+
+    check_shape(query.shape)
+    for name in ("object_pos", "object_yaw", "target_pos", "stick_pos", "stick_quat", "stick_phi", "arm_q"):
+        value = np.asarray(getattr(query, name))
+        if not np.all(np.isfinite(value)):
+            raise ConfigError(f"{name}={value.tolist()} is not finite")
+    (x0, x1), (y0, y1) = TABLE_XY
+    for name in ("object_pos",) + (() if throw else ("target_pos",)):
+        p = np.asarray(getattr(query, name))
+        if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+            raise ConfigError(f"{name}={p.tolist()} is off the table; allowed x ∈ [{x0}, {x1}], y ∈ [{y0}, {y1}] m")
+    if throw:
+        p, t = np.asarray(query.object_pos), np.asarray(query.target_pos)
+        if np.linalg.norm((t - p)[:2]) < 0.1:
+            raise ConfigError(f"throw target {t.tolist()} is within 0.1 m of the object; move it instead")
+    if abs(np.linalg.norm(np.asarray(query.stick_quat)) - 1.0) > 1e-3:
+        raise ConfigError(f"stick_quat={np.asarray(query.stick_quat).tolist()} is not a unit quaternion")
+
+
+def make_query(shape: ObjectShape, object_xy: tuple[float, float], object_yaw: float, target_xy: tuple[float, float],
+               stick_pos: np.ndarray, stick_quat: np.ndarray, arm_q: np.ndarray, stick_phi: float = 0.0,
+               obstacle_centres: np.ndarray | None = None, obstacle_radii: np.ndarray | None = None,
+               target_z: float | None = None) -> PlanQuery:
+    """A query with the object resting on the table at ``object_xy`` and the target CoM at
+    ``target_xy`` (at the object's rest height unless ``target_z`` is given)."""
+    h = float(rest_height(shape))
+    centres = np.zeros((0, 3), np.float32) if obstacle_centres is None else np.asarray(obstacle_centres, np.float32)
+    radii = np.zeros((0,), np.float32) if obstacle_radii is None else np.asarray(obstacle_radii, np.float32)
+    return PlanQuery(shape=shape, object_pos=jnp.array([*object_xy, h], jnp.float32),
+                     object_yaw=jnp.asarray(object_yaw, jnp.float32),
+                     target_pos=jnp.array([*target_xy, h if target_z is None else target_z], jnp.float32),
+                     stick_pos=jnp.asarray(stick_pos, jnp.float32), stick_quat=jnp.asarray(stick_quat, jnp.float32),
+                     stick_phi=jnp.asarray(stick_phi, jnp.float32), arm_q=jnp.asarray(arm_q, jnp.float32),
+                     obstacles=Obstacles(jnp.asarray(0.0), jnp.asarray(centres), jnp.asarray(radii)))
