@@ -340,6 +340,55 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Grasp selection, paths and the 100 Hz trajectory for one or more relocations (or a throw)."""
+    import mjx_chop
+    from mjx_chop.planner.run import parse_vec, run_plan
+
+    mjx_chop.enable_compilation_cache()
+    sizes = None if args.sizes is None else tuple(float(x) for x in args.sizes.split(","))
+    summaries = run_plan(object_type=args.object, sizes=sizes, at=parse_vec(args.at, 2, "at"), yaw=args.yaw,
+                         target=parse_vec(args.target, 2, "target"), target_z=args.target_z, throw=args.throw,
+                         sequence=args.sequence, budget=args.budget, seed=args.seed, out_dir=args.out,
+                         render=not args.no_render, gif=args.gif, repeat=args.repeat)
+    return 0 if all(s["status"] == "ok" for s in summaries) else 1
+
+
+def cmd_planner_data(args: argparse.Namespace) -> int:
+    import mjx_chop
+    from mjx_chop.planner.datasets import PlannerDataConfig, make_data
+
+    mjx_chop.enable_compilation_cache()
+    stats = make_data(PlannerDataConfig(seed=args.seed), args.out)
+    print(f"PSO labels {stats['pso_s']:.1f} s ({stats['distinct_bins']} distinct bins), arm-IK labels "
+          f"{stats['ik_labels_s']:.1f} s (reachable {100 * stats['reachable_fraction']:.1f} %); written to {args.out}/")
+    return 0
+
+
+def cmd_planner_train(args: argparse.Namespace) -> int:
+    import mjx_chop
+    from mjx_chop.planner.datasets import PlannerDataConfig, train_networks
+
+    mjx_chop.enable_compilation_cache()
+    rep = train_networks(PlannerDataConfig(seed=args.seed), args.data)
+    c, r = rep["config_net"], rep["reach_net"]["heldout"]
+    print(f"configuration net: held-out top-10 within one bin {100 * c['heldout_top10_within_one_bin']:.1f} % "
+          f"(top-1 {100 * c['heldout_top1_within_one_bin']:.1f} %), {c['n_heldout']} objects")
+    print(f"reachability net: held-out agreement with the arm IK {100 * r['agreement']:.1f} % (reachable recall "
+          f"{100 * r['true_positive_rate']:.1f} %, always-unreachable baseline "
+          f"{100 * r['always_unreachable_baseline']:.1f} %)")
+    return 0
+
+
+def cmd_bench_plan(args: argparse.Namespace) -> int:
+    import mjx_chop
+    from mjx_chop.bench import plan as bench_plan
+
+    mjx_chop.enable_compilation_cache()
+    bench_plan.run(args.queries, args.out, args.budget)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -404,6 +453,35 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--impl", default="c", help="comma list of backends")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_train.json"))
     s.set_defaults(fn=cmd_bench_train)
+    s = sub.add_parser("plan", help="plan a relocation (random, given, a --sequence, or a --throw)")
+    s.add_argument("--object", choices=("sphere", "capsule", "box"), help="object type (default: random)")
+    s.add_argument("--sizes", help="comma list in m: sphere r; capsule r,length; box w,l,h")
+    s.add_argument("--at", help="object x,y on the table (m)")
+    s.add_argument("--yaw", type=float, default=0.0, help="object yaw (rad)")
+    s.add_argument("--target", help="target x,y (m); for --throw the landing point")
+    s.add_argument("--target-z", type=float, default=None, help="target CoM height (m); default: resting")
+    s.add_argument("--throw", action="store_true", help="throw the object to the target")
+    s.add_argument("--sequence", type=int, default=1, help="number of consecutive relocations")
+    s.add_argument("--budget", default="fast", help="fast (real time) or fine")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--repeat", type=int, default=20, help="timed calls per plan for the latency")
+    s.add_argument("--no-render", action="store_true")
+    s.add_argument("--gif", action="store_true", help="also write a playback GIF")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "plan"))
+    s.set_defaults(fn=cmd_plan)
+    s = sub.add_parser("planner-data", help="PSO grasp labels and arm-IK reachability labels (deterministic)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "planner"))
+    s.set_defaults(fn=cmd_planner_data)
+    s = sub.add_parser("planner-train", help="train both grasping-model networks; writes the shipped weights")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--data", default=os.path.join(RESULTS_DIR, "planner"))
+    s.set_defaults(fn=cmd_planner_train)
+    s = sub.add_parser("bench-plan", help="planner latency p50/p95, stages, compile, vs a numpy/scipy baseline")
+    s.add_argument("--queries", type=int, default=20)
+    s.add_argument("--budget", default="fast")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_plan.json"))
+    s.set_defaults(fn=cmd_bench_plan)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")

@@ -112,7 +112,7 @@ class PlanResult(NamedTuple):
     chosen: jax.Array  # () index into the candidates
     durations: jax.Array  # (5,) s per phase
     path_length: jax.Array  # (2,) m: approach, relocate
-    path_clearance: jax.Array  # (2,) m: least clearance of the carried sticks' points
+    path_clearance: jax.Array  # (2,) m: least clearance of the carried points (sticks; object when relocating)
     release_velocity: jax.Array  # (3,) m/s (zeros unless throw)
 
 
@@ -132,7 +132,7 @@ class Planner:
         self.geom, self.frame, self.config, self.grid = geom, frame, config, grid
         self.params = (config_params, reach_params)
         self.kin = geom.kinematics
-        self._plan = jax.jit(self._plan_impl, static_argnames=("throw",))
+        self.plan_jitted = jax.jit(self._plan_impl, static_argnames=("throw",))  # (params, query, key, throw=)
 
     @classmethod
     def from_shipped(cls, config: PlannerConfig = PlannerConfig(), morphology: str = "standard",
@@ -173,7 +173,9 @@ class Planner:
         p_reach = N.apply(N.REACH_NET, reach_params, reach_features(pos, rot))
         quat = mat_to_quat(rot)
         continuity = jnp.exp(-cfg.continuity_gain * quat_angle(quat, query.stick_quat[None]))
-        score = p_config * p_reach * continuity
+        # p_config · p_reach · ξ, ranked in logs so that tiny factors do not underflow to ties at 0.
+        score = (jnp.log(jnp.maximum(p_config, 1e-30)) + jnp.log(jnp.maximum(p_reach, 1e-30))
+                 - cfg.continuity_gain * quat_angle(quat, query.stick_quat[None]))
         grasp_ok = jax.vmap(lambda p, r: self.frame.arm_solution(p, r, n_swivel=cfg.n_swivel).reachable)(pos, rot)
         final_ok = jax.vmap(lambda p, r: self.frame.arm_solution(p + shift, r, n_swivel=cfg.n_swivel).reachable)(
             pos, rot)
@@ -193,11 +195,12 @@ class Planner:
         velocity = jnp.concatenate([v_h * direction, v_h[None]])
         return release, velocity, flight
 
-    def _plan_impl(self, params, query: PlanQuery, key: jax.Array, throw: bool = False) -> PlanResult:
+    def select(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
+        """Stage 1: grasp selection and the two path problems (approach, relocate)."""
         cfg = self.config
         cand = self.grasp_candidates(params, query)
         usable = cand["grasp_ok"] & (cand["final_ok"] | throw)
-        chosen = jnp.argmax(jnp.where(usable, cand["score"], -1.0))
+        chosen = jnp.argmax(jnp.where(usable, cand["score"], -jnp.inf))
         grasp_pos, grasp_quat = cand["pos"][chosen], cand["quat"][chosen]
         phi_grasp, phi_touch = cand["phi_grasp"][chosen], cand["phi_touch"][chosen]
         phi_open = phi_touch + cfg.open_extra
@@ -226,11 +229,31 @@ class Planner:
         q_starts = jnp.stack([query.stick_quat, grasp_quat])
         q_ends = jnp.stack([grasp_quat, grasp_quat])
 
+        return {**cand, "usable": usable, "chosen": chosen, "grasp_pos": grasp_pos, "grasp_quat": grasp_quat,
+                "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
+                "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing_s": swing_s,
+                "relocate_end": relocate_end, "starts": starts, "ends": ends, "q_starts": q_starts,
+                "q_ends": q_ends, "offsets": offsets, "radii": radii}
+
+    def optimize_paths(self, sel: dict[str, jax.Array], query: PlanQuery, key: jax.Array):
+        """Stage 2: both Bézier paths, vmapped (PathResult with a leading axis of 2)."""
+        cfg = self.config
+
         def one_path(k, p0, p3, q0, q3, off, rad):
             return plan_path(k, p0, p3, q0, q3, off, query.obstacles, rad, cfg.margin, cfg.path_samples,
                              cfg.path_starts, cfg.path_iterations, linesearch=cfg.path_linesearch)
 
-        paths = jax.vmap(one_path)(jax.random.split(key, 2), starts, ends, q_starts, q_ends, offsets, radii)
+        return jax.vmap(one_path)(jax.random.split(key, 2), sel["starts"], sel["ends"], sel["q_starts"],
+                                  sel["q_ends"], sel["offsets"], sel["radii"])
+
+    def assemble(self, sel: dict[str, jax.Array], paths, query: PlanQuery, throw: bool = False) -> PlanResult:
+        """Stage 3: the 100 Hz trajectory, the object, contacts and the arm IK along it."""
+        cfg = self.config
+        cand, usable, chosen = sel, sel["usable"], sel["chosen"]
+        grasp_pos, grasp_quat = sel["grasp_pos"], sel["grasp_quat"]
+        phi_grasp, phi_open, obj_in_stick = sel["phi_grasp"], sel["phi_open"], sel["obj_in_stick"]
+        release_com, release_vel, flight, swing_s = sel["release_com"], sel["release_vel"], sel["flight"], sel["swing_s"]
+        relocate_end = sel["relocate_end"]
         lengths = paths.length
         durations = jnp.stack([
             jnp.maximum(lengths[0] / cfg.speed, cfg.min_phase_s), jnp.asarray(cfg.close_s),
@@ -319,12 +342,22 @@ class Planner:
                           durations=durations, path_length=lengths, path_clearance=stick_clear,
                           release_velocity=release_vel)
 
+    def _plan_impl(self, params, query: PlanQuery, key: jax.Array, throw: bool = False) -> PlanResult:
+        sel = self.select(params, query, throw)
+        return self.assemble(sel, self.optimize_paths(sel, query, key), query, throw)
+
+    def stage_functions(self) -> dict[str, Any]:
+        """The three stages jitted separately (for the latency breakdown): grasp, paths, trajectory."""
+        return {"grasp": jax.jit(self.select, static_argnames=("throw",)),
+                "paths": jax.jit(self.optimize_paths),
+                "trajectory": jax.jit(self.assemble, static_argnames=("throw",))}
+
     # ------------------------------------------------------------ host API
     def plan(self, query: PlanQuery, key: jax.Array | None = None, throw: bool = False) -> PlanResult:
         """Plan one query (validated first); the result's ``status`` says whether it is usable."""
         validate_query(query, throw)
         key = jax.random.PRNGKey(0) if key is None else key
-        return self._plan(self.params, query, key, throw=throw)
+        return self.plan_jitted(self.params, query, key, throw=throw)
 
 
 def validate_query(query: PlanQuery, throw: bool = False) -> None:
