@@ -381,10 +381,8 @@ def cmd_planner_train(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_plan(args: argparse.Namespace) -> int:
-    import mjx_chop
     from mjx_chop.bench import plan as bench_plan
 
-    mjx_chop.enable_compilation_cache()
     bench_plan.run(args.queries, args.out, args.budget)
     return 0
 

@@ -50,8 +50,15 @@ class ArmIKCandidates(NamedTuple):
     in_reach: jax.Array  # () bool: the wrist centre is within the arm's annulus
 
 
-def candidates(pos: jax.Array, rot: jax.Array, n_swivel: int = 64) -> ArmIKCandidates:
-    """All ``n_swivel`` swivel solutions putting the palm at ``pos`` (3,) m with rotation ``rot``."""
+LOCAL_SWIVEL = 0.16  # rad: half-width of the fine swivel grid around q_ref's swivel
+N_LOCAL = 17  # fine grid points (0.02 rad apart)
+
+
+def candidates(pos: jax.Array, rot: jax.Array, n_swivel: int = 64, q_ref: jax.Array | None = None) -> ArmIKCandidates:
+    """Swivel solutions putting the palm at ``pos`` (3,) m with rotation ``rot``: ``n_swivel``
+    around the circle and, with ``q_ref``, a fine grid of ``N_LOCAL`` within ±LOCAL_SWIVEL of
+    q_ref's own swivel angle (its elbow direction about the shoulder→wrist axis), so a
+    trajectory can creep along a joint limit instead of jumping a whole grid step."""
     pos = jnp.asarray(pos, jnp.float32)
     rot = jnp.asarray(rot, jnp.float32)
     w = pos - jnp.asarray(SHOULDER_POS)
@@ -70,6 +77,9 @@ def candidates(pos: jax.Array, rot: jax.Array, n_swivel: int = 64) -> ArmIKCandi
     axis = jnp.where(s > 1e-6, cross / jnp.maximum(s, 1e-9), jnp.array([0.0, 0.0, 1.0]))
     base = rot_axis_angle(axis, jnp.arctan2(s, c))
     psi = jnp.linspace(-jnp.pi, jnp.pi, n_swivel, endpoint=False)
+    if q_ref is not None:
+        ref = swivel_of(jnp.asarray(q_ref, jnp.float32), base, w_hat)
+        psi = jnp.concatenate([psi + ref, ref + jnp.linspace(-LOCAL_SWIVEL, LOCAL_SWIVEL, N_LOCAL)])
     shoulder = jax.vmap(lambda p: rot_axis_angle(w_hat, p) @ base)(psi)  # (S, 3, 3)
     # Z-Y-X Euler: shoulder = Rz(a) Ry(b) Rx(g)
     b = -jnp.arcsin(jnp.clip(shoulder[:, 2, 0], -1.0, 1.0))
@@ -85,6 +95,16 @@ def candidates(pos: jax.Array, rot: jax.Array, n_swivel: int = 64) -> ArmIKCandi
     return ArmIKCandidates(qs, inside, in_reach)
 
 
+def swivel_of(q: jax.Array, base: jax.Array, w_hat: jax.Array) -> jax.Array:
+    """Swivel angle (rad) of arm angles q about the unit shoulder→wrist axis ``w_hat``, measured
+    from the elbow direction of the zero-swivel shoulder rotation ``base``."""
+    e_ref = base @ jnp.array([1.0, 0.0, 0.0])
+    e_q = rot_z(q[0]) @ rot_y(q[1]) @ rot_x(q[2]) @ jnp.array([1.0, 0.0, 0.0])
+    a = e_ref - jnp.dot(e_ref, w_hat) * w_hat
+    b = e_q - jnp.dot(e_q, w_hat) * w_hat
+    return jnp.arctan2(jnp.dot(jnp.cross(a, b), w_hat), jnp.dot(a, b))
+
+
 def pick(cands: ArmIKCandidates, q_ref: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The in-range candidate closest to ``q_ref`` (7,) and whether there is one."""
     cost = jnp.sum((cands.q - q_ref) ** 2, axis=-1) + jnp.where(cands.inside, 0.0, 1e6)
@@ -96,6 +116,6 @@ def solve(pos: jax.Array, rot: jax.Array, q_ref: jax.Array | None = None, n_swiv
     """Arm angles putting the palm at ``pos`` (3,) m with rotation ``rot`` (3, 3), closest to
     ``q_ref`` (default zeros) among the in-range swivel solutions."""
     q_ref = jnp.zeros(7) if q_ref is None else jnp.asarray(q_ref, jnp.float32)
-    q, reachable = pick(candidates(pos, rot, n_swivel), q_ref)
+    q, reachable = pick(candidates(pos, rot, n_swivel, q_ref), q_ref)
     err = jnp.linalg.norm(forward(q)[0] - jnp.asarray(pos, jnp.float32))
     return ArmIKResult(q=q, reachable=reachable, position_error=err)

@@ -155,7 +155,8 @@ class GraspWeights:
     width: float = 0.5
     approach: float = 5.0  # penalty when the stick axis points less than ``min_descent`` downwards
     min_descent: float = 0.35  # sin of the least downward tilt of the sticks
-    table: float = 500.0  # per m of a tip below the table top (plus its radius)
+    table: float = 2000.0  # per m of a tip closer to the table top than its radius + table_margin
+    table_margin: float = 0.003  # m of air kept under the tips (bin snapping and the path barrier eat into it)
     nominal: float = 0.05  # per π rad from the nominal orientation (breaks ties between equal grasps)
 
 
@@ -170,7 +171,7 @@ def grasp_cost(euler: jax.Array, shape: ObjectShape, geom: GraspGeometry,
     axis_z = rot[2, 0]
     approach = jax.nn.relu(axis_z + weights.min_descent)
     lowest_tip = -(s + geom.stick_radius) * jnp.abs(d[2])
-    below = jax.nn.relu(geom.stick_radius - (rest_height(shape) + lowest_tip))
+    below = jax.nn.relu(geom.stick_radius + weights.table_margin - (rest_height(shape) + lowest_tip))
     nominal = quat_angle(mat_to_quat(rot), mat_to_quat(euler_zyx_to_mat(jnp.asarray(geom.nominal_euler)))) / jnp.pi
     return (weights.antipodal * antipodal + weights.width * width + weights.approach * approach
             + weights.table * below + weights.nominal * nominal)

@@ -25,20 +25,22 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from mjx_chop.errors import ConfigError
-from mjx_chop.planner import arm_ik
 from mjx_chop.planner import networks as N
-from mjx_chop.planner.grasp import EulerGrid, GraspGeometry, ObjectShape, rest_height, shape_features, surface_along
+from mjx_chop.planner.grasp import (EulerGrid, GraspGeometry, ObjectShape, grasp_cost, rest_height, shape_features,
+                                    surface_along)
 from mjx_chop.planner.reach import GripFrame, reach_features
-from mjx_chop.planner.trajectory import Obstacles, bezier, plan_path
+from mjx_chop.planner.trajectory import Obstacles, bezier, clearance, plan_path
 from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_z
 from mjx_chop.scene.chopsticks import quat_angle, quat_slerp
 
 PHASES = ("approach", "grasp", "relocate", "throw", "release")
 STATUS = ("ok", "no reachable grasp", "target unreachable", "path leaves the arm's reach", "trajectory too long",
-          "non-finite result")
+          "non-finite result", "path collides")
 GRAVITY = 9.81  # m/s²
+SYMMETRY_YAWS = (0.0, 0.5 * np.pi, np.pi, -0.5 * np.pi)  # candidate copies about the vertical (index 0, 2: half turn)
 TABLE_XY = ((-0.35, 0.55), (-0.45, 0.45))  # table top extent (m), scene/builder.py
 
 
@@ -46,8 +48,11 @@ TABLE_XY = ((-0.35, 0.55), (-0.45, 0.45))  # table top extent (m), scene/builder
 class PlannerConfig:
     """Everything that changes a plan (saved with it)."""
 
-    top_k: int = 10  # n_c candidates from the configuration network (paper)
+    top_k: int = 10  # n_c candidates from the configuration network (paper), × len(SYMMETRY_YAWS) copies
     continuity_gain: float = 5.0  # ξ = exp(−gain Θ) (paper)
+    refine_steps: int = 30  # Adam steps from each candidate bin's centre on the grasp metric
+    refine_lr: float = 0.02  # rad
+    reach_checks: int = 8  # arm-IK checks along each candidate's straight approach and relocation
     speed: float = 0.25  # m/s along the paths (paper)
     min_phase_s: float = 0.2  # shortest approach/relocate (s)
     close_s: float = 0.2
@@ -63,6 +68,9 @@ class PlannerConfig:
     path_iterations: int = 15
     path_linesearch: str = "backtracking"
     margin: float = 0.01  # m, clog barrier margin
+    relocate_lift: float = 0.04  # m: the relocate path's starts lift the object off the table first
+    barrier_weight: float = 10.0  # weight of the mean clog term against the path length (m); 1 let a
+    # relocate path graze the table by 0.5 mm past an obstacle in 15 iterations
     n_swivel: int = 32  # arm IK swivel samples
     throw_lift: float = 0.12  # m, release point above the grasp point
     throw_swing: float = 0.08  # m, length of the accelerating throw segment
@@ -116,6 +124,13 @@ class PlanResult(NamedTuple):
     release_velocity: jax.Array  # (3,) m/s (zeros unless throw)
 
 
+def bounding_radius(shape: ObjectShape) -> jax.Array:
+    """Radius (m) of the smallest centred sphere holding the object."""
+    sizes = shape.sizes
+    return jnp.select([shape.kind == 0, shape.kind == 1],
+                      [sizes[0], 0.5 * sizes[1] + sizes[0]], 0.5 * jnp.linalg.norm(sizes))
+
+
 def _yaw_quat(yaw: jax.Array) -> jax.Array:
     return jnp.stack([jnp.cos(0.5 * yaw), 0.0 * yaw, 0.0 * yaw, jnp.sin(0.5 * yaw)])
 
@@ -154,15 +169,46 @@ class Planner:
         tips = pos + self.kin.half_length * axes
         return jnp.concatenate([tips, tips - 0.04 * axes])
 
-    def grasp_candidates(self, params, query: PlanQuery) -> dict[str, jax.Array]:
+    def refine(self, euler: jax.Array, shape: ObjectShape) -> jax.Array:
+        """A bin centre moved to the grasp metric's local optimum (Adam steps on ``grasp_cost``),
+        so a candidate is its bin's best grasp rather than the centre, which can be 18° off."""
+        cfg = self.config
+        grad = jax.grad(lambda e: grasp_cost(e, shape, self.geom))
+        opt = optax.adam(cfg.refine_lr)
+
+        def step(carry, _):
+            e, state = carry
+            g = grad(e)
+            updates, state = opt.update(jnp.where(jnp.isfinite(g), g, 0.0), state)
+            return (optax.apply_updates(e, updates), state), None
+
+        (refined, _), _ = jax.lax.scan(step, (euler, opt.init(euler)), None, length=cfg.refine_steps)
+        better = grasp_cost(refined, shape, self.geom) <= grasp_cost(euler, shape, self.geom)
+        return jnp.where(better & jnp.all(jnp.isfinite(refined)), refined, euler)
+
+    def grasp_candidates(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
         """Top-k configurations in the world with their scores and IK checks."""
         cfg = self.config
         config_params, reach_params = params
         probs = N.apply(N.CONFIG_NET, config_params, shape_features(query.shape))
         p_config, bins = jax.lax.top_k(probs, cfg.top_k)
-        rot_obj = euler_zyx_to_mat(self.grid.centre(bins))  # (k, 3, 3) in the object frame
-        rot = rot_z(query.object_yaw) @ rot_obj
-        d_obj = rot_obj @ jnp.asarray(self.geom.tip_dir)
+        euler = jax.vmap(lambda e: self.refine(e, query.shape))(self.grid.centre(bins))
+        # The objects' symmetries about the vertical give equally good grasps: boxes and capsules
+        # are unchanged by a half turn, spheres by any; every candidate comes in SYMMETRY_YAWS
+        # copies, those that are not symmetries of this object masked out.
+        sym = jnp.asarray(SYMMETRY_YAWS, jnp.float32)
+        half_turn = jnp.isin(jnp.arange(len(SYMMETRY_YAWS)), jnp.array([0, 2]))
+        # A box turned a quarter squeezes its other pair of faces: still antipodal, wider; allowed
+        # at a tenth of the probability. A capsule turned a quarter would be squeezed end to end.
+        sym_ok = jnp.where(query.shape.kind == 1, half_turn, True)
+        sym_logp = jnp.where((query.shape.kind == 2) & ~half_turn, jnp.log(0.1), 0.0)
+        p_config = jnp.repeat(p_config, len(SYMMETRY_YAWS)) * jnp.exp(jnp.tile(sym_logp, cfg.top_k))
+        bins = jnp.repeat(bins, len(SYMMETRY_YAWS))
+        valid = jnp.tile(sym_ok, cfg.top_k)
+        rot_obj = euler_zyx_to_mat(jnp.repeat(euler, len(SYMMETRY_YAWS), axis=0))  # (k·S, 3, 3), object frame
+        yaws = jnp.tile(sym, cfg.top_k)
+        rot = rot_z(query.object_yaw + yaws) @ rot_obj
+        d_obj = rot_z(yaws) @ rot_obj @ jnp.asarray(self.geom.tip_dir)  # tip line in the object frame
         s, _ = jax.vmap(surface_along, in_axes=(None, 0))(query.shape, d_obj)
         phi_touch = self.geom.opening(2.0 * s)
         phi_grasp = phi_touch - cfg.squeeze
@@ -176,9 +222,32 @@ class Planner:
         # p_config · p_reach · ξ, ranked in logs so that tiny factors do not underflow to ties at 0.
         score = (jnp.log(jnp.maximum(p_config, 1e-30)) + jnp.log(jnp.maximum(p_reach, 1e-30))
                  - cfg.continuity_gain * quat_angle(quat, query.stick_quat[None]))
-        grasp_ok = jax.vmap(lambda p, r: self.frame.arm_solution(p, r, n_swivel=cfg.n_swivel).reachable)(pos, rot)
-        final_ok = jax.vmap(lambda p, r: self.frame.arm_solution(p + shift, r, n_swivel=cfg.n_swivel).reachable)(
-            pos, rot)
+        # Arm IK on the straight approach (position lerp + slerp from the current pose) and the
+        # straight relocation: a candidate whose way there leaves the workspace is not usable.
+        u = jnp.linspace(0.0, 1.0, cfg.reach_checks)
+
+        def reachable_along(p, q, r):
+            app_pos = query.stick_pos + u[:, None] * (p - query.stick_pos)
+            app_rot = quat_to_mat(quat_slerp(jnp.broadcast_to(query.stick_quat, (cfg.reach_checks, 4)),
+                                             jnp.broadcast_to(q, (cfg.reach_checks, 4)), u))
+            rel_pos = p + u[:, None] * shift
+
+            def ok(pp, rr):
+                return self.frame.arm_solution(pp, rr, n_swivel=cfg.n_swivel).reachable
+            grasp = jnp.all(jax.vmap(ok)(app_pos, app_rot))
+            final = jnp.all(jax.vmap(ok, in_axes=(0, None))(rel_pos, r))
+            return grasp, final
+
+        grasp_ok, final_ok = jax.vmap(reachable_along)(pos, quat, rot)
+        # The open sticks at the grasp and the closed ones at the target must not touch other objects.
+        open_pts = jax.vmap(self.stick_offsets)(phi_touch + cfg.open_extra)  # (k·S, 4, 3)
+        shut_pts = jax.vmap(self.stick_offsets)(phi_grasp)
+        at_grasp = pos[:, None] + jnp.einsum("kij,kpj->kpi", rot, open_pts)
+        at_target = pos[:, None] + shift + jnp.einsum("kij,kpj->kpi", rot, shut_pts)
+        r_stick = self.geom.stick_radius
+        free = (jnp.min(clearance(at_grasp, query.obstacles, r_stick), axis=-1) > 0) & \
+            ((jnp.min(clearance(at_target, query.obstacles, r_stick), axis=-1) > 0) | throw)
+        grasp_ok = grasp_ok & valid & free
         return {"bins": bins, "p_config": p_config, "p_reach": p_reach, "continuity": continuity, "score": score,
                 "pos": pos, "quat": quat, "phi_touch": phi_touch, "phi_grasp": phi_grasp, "grasp_ok": grasp_ok,
                 "final_ok": final_ok}
@@ -198,7 +267,7 @@ class Planner:
     def select(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
         """Stage 1: grasp selection and the two path problems (approach, relocate)."""
         cfg = self.config
-        cand = self.grasp_candidates(params, query)
+        cand = self.grasp_candidates(params, query, throw)
         usable = cand["grasp_ok"] & (cand["final_ok"] | throw)
         chosen = jnp.argmax(jnp.where(usable, cand["score"], -jnp.inf))
         grasp_pos, grasp_quat = cand["pos"][chosen], cand["quat"][chosen]
@@ -221,8 +290,10 @@ class Planner:
         open_pts = self.stick_offsets(phi_open)
         open_pts = jnp.concatenate([open_pts, open_pts[1:2]])  # padded to the relocate's 5 points
         carry_pts = jnp.concatenate([self.stick_offsets(phi_grasp), obj_in_stick[None]])
-        radius_obj = 0.98 * rest_height(query.shape)  # the object starts and ends resting on the table
-        radii = jnp.stack([jnp.full(5, r_stick), jnp.full(5, r_stick).at[4].set(radius_obj)])
+        # The carried object: its bounding sphere against other objects, its resting height against
+        # the table (it starts and ends resting there).
+        radii = jnp.stack([jnp.full(5, r_stick), jnp.full(5, r_stick).at[4].set(bounding_radius(query.shape))])
+        table_radii = jnp.stack([jnp.full(5, r_stick), jnp.full(5, r_stick).at[4].set(rest_height(query.shape))])
         offsets = jnp.stack([open_pts, carry_pts])
         starts = jnp.stack([query.stick_pos, grasp_pos])
         ends = jnp.stack([grasp_pos, relocate_end])
@@ -233,18 +304,21 @@ class Planner:
                 "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
                 "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing_s": swing_s,
                 "relocate_end": relocate_end, "starts": starts, "ends": ends, "q_starts": q_starts,
-                "q_ends": q_ends, "offsets": offsets, "radii": radii}
+                "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
 
     def optimize_paths(self, sel: dict[str, jax.Array], query: PlanQuery, key: jax.Array):
         """Stage 2: both Bézier paths, vmapped (PathResult with a leading axis of 2)."""
         cfg = self.config
 
-        def one_path(k, p0, p3, q0, q3, off, rad):
+        def one_path(k, p0, p3, q0, q3, off, rad, lift, soft, t_rad):
             return plan_path(k, p0, p3, q0, q3, off, query.obstacles, rad, cfg.margin, cfg.path_samples,
-                             cfg.path_starts, cfg.path_iterations, linesearch=cfg.path_linesearch)
+                             cfg.path_starts, cfg.path_iterations, cfg.barrier_weight,
+                             linesearch=cfg.path_linesearch, base_lift=lift, soft_table=soft, table_radius=t_rad)
 
+        lifts = jnp.array([0.0, cfg.relocate_lift])
+        soft = jnp.zeros((2, 5), bool).at[1, 4].set(True)  # the carried object vs the table
         return jax.vmap(one_path)(jax.random.split(key, 2), sel["starts"], sel["ends"], sel["q_starts"],
-                                  sel["q_ends"], sel["offsets"], sel["radii"])
+                                  sel["q_ends"], sel["offsets"], sel["radii"], lifts, soft, sel["table_radii"])
 
     def assemble(self, sel: dict[str, jax.Array], paths, query: PlanQuery, throw: bool = False) -> PlanResult:
         """Stage 3: the 100 Hz trajectory, the object, contacts and the arm IK along it."""
@@ -255,20 +329,22 @@ class Planner:
         release_com, release_vel, flight, swing_s = sel["release_com"], sel["release_vel"], sel["flight"], sel["swing_s"]
         relocate_end = sel["relocate_end"]
         lengths = paths.length
-        durations = jnp.stack([
+        raw = jnp.stack([
             jnp.maximum(lengths[0] / cfg.speed, cfg.min_phase_s), jnp.asarray(cfg.close_s),
             jnp.maximum(lengths[1] / cfg.speed, cfg.min_phase_s), swing_s,
             jnp.asarray(cfg.release_s) + (flight if throw else 0.0),
         ])
-        edges = jnp.concatenate([jnp.zeros(1), jnp.cumsum(durations)])
-        total = edges[-1]
-        n_steps = jnp.floor(total / cfg.dt + 1e-6).astype(jnp.int32) + 1
+        # Whole control steps per phase, so every phase boundary (the release above all) is a sample.
+        phase_steps = jnp.ceil(raw / cfg.dt - 1e-3).astype(jnp.int32)
+        durations = phase_steps * cfg.dt
+        edges = jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum(phase_steps)])
+        n_steps = edges[-1] + 1
 
-        time = jnp.arange(cfg.max_steps) * cfg.dt
-        t = jnp.minimum(time, total)
-        phase = jnp.clip(jnp.searchsorted(edges, t, side="right") - 1, 0, 4)
-        phase = jnp.where((phase == 3) & (durations[3] <= 0), 4, phase)
-        local = t - edges[phase]
+        step = jnp.arange(cfg.max_steps)
+        time = step * cfg.dt
+        k = jnp.minimum(step, edges[-1])
+        phase = jnp.clip(jnp.searchsorted(edges, k, side="right") - 1, 0, 4)  # empty phases are skipped
+        local = (k - edges[phase]) * cfg.dt
         u = jnp.clip(local / jnp.maximum(durations[phase], 1e-9), 0.0, 1.0)
 
         pos_app = bezier(paths.control[0], u)
@@ -319,20 +395,19 @@ class Planner:
         # Arm along the path, continuity through the previous step's solution.
         rots = quat_to_mat(lower_quat)
 
-        # All swivel solutions at once (vmapped), then a cheap scan picks the one nearest the last.
-        cands = jax.vmap(lambda p, r: self.frame.arm_candidates(p, r, cfg.n_swivel))(lower_pos, rots)
+        # Swivel grid centred on the previous step's swivel, so the arm continues smoothly.
+        def arm_step(q_prev, x):
+            res = self.frame.arm_solution(x[0], x[1], q_prev, cfg.n_swivel)
+            return jnp.where(res.reachable, res.q, q_prev), (res.q, res.reachable)
 
-        def arm_step(q_prev, c):
-            q, ok = arm_ik.pick(c, q_prev)
-            return jnp.where(ok, q, q_prev), (q, ok)
-
-        _, (arm_q, arm_ok) = jax.lax.scan(arm_step, query.arm_q, cands)
+        _, (arm_q, arm_ok) = jax.lax.scan(arm_step, query.arm_q, (lower_pos, rots))
         valid = jnp.arange(cfg.max_steps) < n_steps
         all_reach = jnp.all(arm_ok | ~valid)
-        finite = jnp.all(jnp.isfinite(stick_pos)) & jnp.all(jnp.isfinite(arm_q))
+        finite = jnp.all(jnp.isfinite(stick_pos)) & jnp.all(jnp.isfinite(arm_q)) & jnp.all(jnp.isfinite(lengths))
         status = jnp.select(
-            [~jnp.any(cand["grasp_ok"]), ~jnp.any(usable), n_steps > cfg.max_steps, ~finite, ~all_reach],
-            [1, 2, 4, 5, 3], 0).astype(jnp.int32)
+            [~jnp.any(cand["grasp_ok"]), ~jnp.any(usable), n_steps > cfg.max_steps, ~finite, ~all_reach,
+             jnp.any(paths.min_clearance < 0.0)],
+            [1, 2, 4, 5, 3, 6], 0).astype(jnp.int32)
         traj = Trajectory(time=time, arm_q=arm_q, arm_reachable=arm_ok, stick_pos=stick_pos, stick_quat=stick_quat,
                           phi=phi, object_pos=object_pos, object_quat=object_quat, object_vel=object_vel,
                           phase=phase.astype(jnp.int32), contact=contact, n_steps=jnp.minimum(n_steps, cfg.max_steps))

@@ -45,11 +45,6 @@ class GripFrame:
         palm_rot = stick_rot @ jnp.asarray(self.rot).T
         return stick_pos - palm_rot @ jnp.asarray(self.pos), palm_rot
 
-    def arm_candidates(self, stick_pos: jax.Array, stick_rot: jax.Array, n_swivel: int = 64) -> arm_ik.ArmIKCandidates:
-        """All swivel solutions of the arm IK for the palm pose holding the lower stick there."""
-        pos, rot = self.palm_pose(stick_pos, stick_rot)
-        return arm_ik.candidates(pos, rot, n_swivel)
-
     def arm_solution(self, stick_pos: jax.Array, stick_rot: jax.Array, q_ref: jax.Array | None = None,
                      n_swivel: int = 64) -> arm_ik.ArmIKResult:
         """Arm IK for the palm pose that holds the lower stick at the given pose."""

@@ -17,8 +17,8 @@ from mjx_chop.rotations import mat_to_quat
 
 # Random objects and targets are drawn from this part of the table (m), which the arm reaches
 # for most grasps from the keyframe side.
-OBJECT_REGION = ((0.02, 0.18), (-0.06, 0.14))
-TARGET_REGION = ((-0.05, 0.15), (0.0, 0.2))
+OBJECT_REGION = ((0.02, 0.14), (-0.06, 0.08))
+TARGET_REGION = ((-0.04, 0.1), (-0.04, 0.1))
 
 
 def start_state(planner: Planner) -> tuple[jax.Array, jax.Array, jax.Array]:

@@ -22,9 +22,10 @@ from mjx_chop.scene.chopsticks import quat_rotate, quat_slerp
 def clog(z: jax.Array, z0: float) -> jax.Array:
     """Clamped log barrier −(z − z0)² / z · ln(z / z0) for 0 < z < z0, 0 above; continued by a
     steep quadratic below 1e-4·z0 so a penetrating start still has a gradient."""
-    zc = jnp.maximum(z, 1e-4 * z0)
+    zc = jnp.clip(z, 1e-4 * z0, z0)  # clipped above too: an infinite clearance must not make NaN gradients
     barrier = jnp.where(z < z0, -((zc - z0) ** 2) / zc * jnp.log(zc / z0), 0.0)
-    return barrier + jnp.where(z < 1e-4 * z0, 1e3 * (1e-4 * z0 - z) ** 2 / z0 ** 2, 0.0)
+    zq = jnp.minimum(z, 1e-4 * z0)
+    return barrier + 1e3 * (1e-4 * z0 - zq) ** 2 / z0 ** 2
 
 
 def bezier(control: jax.Array, t: jax.Array) -> jax.Array:
@@ -67,27 +68,45 @@ def carried_offsets(q0: jax.Array, q3: jax.Array, offsets: jax.Array, n_samples:
     return quat_rotate(quat[:, None, :], offsets[None, :, :])
 
 
+SOFT_TABLE_TOLERANCE = 0.001  # m a carried object may sink below its resting height and still count as clear
+
+
 def path_cost(inner: jax.Array, p0: jax.Array, p3: jax.Array, rotated: jax.Array, obstacles: Obstacles,
-              radius: jax.Array | float, margin: float,
-              barrier_weight: float) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+              radius: jax.Array | float, margin: float, barrier_weight: float,
+              soft_table: jax.Array | None = None,
+              table_radius: jax.Array | None = None) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
     """Length + barrier_weight · mean clog of the carried points' clearance, for inner control
-    points (6,); ``rotated`` from ``carried_offsets``. Returns (cost, (length m, min clearance m))."""
+    points (6,); ``rotated`` from ``carried_offsets``. Points flagged in ``soft_table`` (P,) — a
+    carried object that starts and ends resting on the table, where a barrier is ill-posed —
+    get a steep quadratic penalty below the table instead, and count as clear down to
+    ``SOFT_TABLE_TOLERANCE``. ``table_radius`` (P,) replaces ``radius`` against the table (e.g. a
+    box's half height there, its bounding radius against the spheres).
+    Returns (cost, (length m, min clearance m))."""
     control = jnp.concatenate([p0[None], inner.reshape(2, 3), p3[None]])
     pos = bezier(control, jnp.linspace(0.0, 1.0, rotated.shape[0]))
     length = jnp.sum(jnp.linalg.norm(jnp.diff(pos, axis=0), axis=-1))
-    clear = clearance(pos[:, None, :] + rotated, obstacles, radius)
-    barrier = jnp.mean(clog(clear, margin))
-    return length + barrier_weight * barrier, (length, jnp.min(clear))
+    points = pos[:, None, :] + rotated
+    radius = jnp.broadcast_to(jnp.asarray(radius), points.shape[:-1])
+    soft = jnp.zeros(points.shape[-2], bool) if soft_table is None else soft_table
+    t_radius = radius if table_radius is None else jnp.broadcast_to(table_radius, radius.shape)
+    table = points[..., 2] - obstacles.table_z - t_radius
+    spheres = clearance(points, Obstacles(jnp.asarray(-jnp.inf), obstacles.centres, obstacles.radii), radius)
+    table_cost = jnp.where(soft, 1e4 * jax.nn.relu(-table) ** 2 / margin ** 2, clog(table, margin))
+    barrier = jnp.mean(clog(spheres, margin) + table_cost)
+    table_clear = jnp.where(soft, table + SOFT_TABLE_TOLERANCE, table)
+    return length + barrier_weight * barrier, (length, jnp.min(jnp.minimum(spheres, table_clear)))
 
 
 def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: jax.Array, offsets: jax.Array,
               obstacles: Obstacles, radius: jax.Array | float = 0.004, margin: float = 0.01, n_samples: int = 64,
               n_starts: int = 8, iterations: int = 100, barrier_weight: float = 1.0,
-              lift: float = 0.1, linesearch: str = "zoom") -> PathResult:
+              lift: float = 0.1, linesearch: str = "zoom", base_lift: jax.Array | float = 0.0,
+              soft_table: jax.Array | None = None, table_radius: jax.Array | None = None) -> PathResult:
     """Optimize the two inner control points from ``n_starts`` starts (straight line + random
-    lifts up to ``lift`` m), keep the cheapest. ``linesearch``: "zoom" (strong Wolfe, optax's
+    lifts up to ``lift`` m; every start raised by ``base_lift`` m, e.g. to lift a carried object off
+    the table first), keep the cheapest. ``linesearch``: "zoom" (strong Wolfe, optax's
     default for L-BFGS) or "backtracking" (Armijo; fewer cost evaluations per iteration)."""
-    straight = jnp.stack([p0 + (p3 - p0) / 3.0, p0 + 2.0 * (p3 - p0) / 3.0])
+    straight = jnp.stack([p0 + (p3 - p0) / 3.0, p0 + 2.0 * (p3 - p0) / 3.0]) + jnp.array([0.0, 0.0, 1.0]) * base_lift
     noise = jax.random.uniform(key, (n_starts, 2, 3), minval=-0.5, maxval=1.0) * lift
     noise = noise.at[0].set(0.0)
     noise = noise * jnp.array([0.3, 0.3, 1.0])  # mostly upwards
@@ -96,7 +115,8 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
     rotated = carried_offsets(q0, q3, offsets, n_samples)
 
     def objective(v):
-        return path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight)[0]
+        return path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight, soft_table,
+                         table_radius)[0]
 
     if linesearch == "zoom":
         search = optax.scale_by_zoom_linesearch(max_linesearch_steps=8)
@@ -114,7 +134,8 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
             updates, state = opt.update(grad, state, v, value=value, grad=grad, value_fn=objective)
             return (optax.apply_updates(v, updates), state), None
         (v, _), _ = jax.lax.scan(step, (v0, opt.init(v0)), None, length=iterations)
-        cost, (length, min_clear) = path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight)
+        cost, (length, min_clear) = path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight,
+                                              soft_table, table_radius)
         return v, cost, length, min_clear
 
     vs, costs, lengths, clears = jax.vmap(run)(starts)
