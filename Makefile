@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render styles pose poses grip grip-all bench bench-sim bench-ik bench-train clean
+.PHONY: install demo test models render styles pose poses grip grip-all plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -44,6 +44,19 @@ grip: $(STAMP)
 grip-all: $(STAMP)
 	$(BIN)/mjx-chop grip-all --budget $(BUDGET) --seed $(SEED)
 
+PLAN_ARGS ?= --sequence 3 --gif
+plan: $(STAMP)
+	$(BIN)/mjx-chop plan $(PLAN_ARGS)
+
+planner-data: $(STAMP)
+	$(BIN)/mjx-chop planner-data --seed $(SEED)
+
+planner-train: $(STAMP)
+	$(BIN)/mjx-chop planner-train --seed $(SEED)
+
+bench-plan: $(STAMP)
+	$(BIN)/mjx-chop bench-plan
+
 bench-train: $(STAMP)
 	$(BIN)/mjx-chop bench-train
 
@@ -53,7 +66,7 @@ bench-ik: $(STAMP)
 bench-sim: $(STAMP)
 	$(BIN)/mjx-chop bench-sim
 
-bench: bench-sim bench-ik bench-train
+bench: bench-sim bench-ik bench-train bench-plan
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -50,9 +50,9 @@ class PlannerConfig:
 
     top_k: int = 10  # n_c candidates from the configuration network (paper), × len(SYMMETRY_YAWS) copies
     continuity_gain: float = 5.0  # ξ = exp(−gain Θ) (paper)
-    refine_steps: int = 30  # Adam steps from each candidate bin's centre on the grasp metric
-    refine_lr: float = 0.02  # rad
-    reach_checks: int = 8  # arm-IK checks along each candidate's straight approach and relocation
+    refine_steps: int = 10  # Adam steps from each candidate bin's centre on the grasp metric
+    refine_lr: float = 0.05  # rad
+    reach_checks: int = 4  # arm-IK checks along each candidate's straight approach and relocation
     speed: float = 0.25  # m/s along the paths (paper)
     min_phase_s: float = 0.2  # shortest approach/relocate (s)
     close_s: float = 0.2
@@ -60,7 +60,7 @@ class PlannerConfig:
     open_extra: float = 0.08  # rad of opening beyond the object's width while approaching/releasing
     squeeze: float = 0.01  # rad closed beyond touching (the tracker presses)
     dt: float = 0.01  # s, 100 Hz
-    max_steps: int = 800  # fixed trajectory length (8 s); longer plans are refused
+    max_steps: int = 600  # fixed trajectory length (6 s); longer plans are refused
     # Path optimization budget. Defaults are the real-time setting measured on the 2-core CPU
     # (≈17 ms per query); ``FINE`` is the thorough one (cost sampled at ≤10 ms, 8 starts).
     path_samples: int = 48  # cost integration points per path
@@ -71,7 +71,8 @@ class PlannerConfig:
     relocate_lift: float = 0.04  # m: the relocate path's starts lift the object off the table first
     barrier_weight: float = 10.0  # weight of the mean clog term against the path length (m); 1 let a
     # relocate path graze the table by 0.5 mm past an obstacle in 15 iterations
-    n_swivel: int = 32  # arm IK swivel samples
+    n_swivel: int = 32  # arm IK swivel samples for the candidates' checks
+    trajectory_swivel: int = 16  # along the trajectory (plus the fine grid around the last step's swivel)
     throw_lift: float = 0.12  # m, release point above the grasp point
     throw_swing: float = 0.08  # m, length of the accelerating throw segment
 
@@ -397,7 +398,7 @@ class Planner:
 
         # Swivel grid centred on the previous step's swivel, so the arm continues smoothly.
         def arm_step(q_prev, x):
-            res = self.frame.arm_solution(x[0], x[1], q_prev, cfg.n_swivel)
+            res = self.frame.arm_solution(x[0], x[1], q_prev, cfg.trajectory_swivel)
             return jnp.where(res.reachable, res.q, q_prev), (res.q, res.reachable)
 
         _, (arm_q, arm_ok) = jax.lax.scan(arm_step, query.arm_q, (lower_pos, rots))
