@@ -351,7 +351,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
                          target=parse_vec(args.target, 2, "target"), target_z=args.target_z, throw=args.throw,
                          sequence=args.sequence, budget=args.budget, seed=args.seed, out_dir=args.out,
                          render=not args.no_render, gif=args.gif, repeat=args.repeat)
-    return 0 if all(s["status"] == "ok" for s in summaries) else 1
+    ok = sum(s["status"] == "ok" for s in summaries)
+    print(f"{ok} of {len(summaries)} plans ok")
+    # A given query must plan; random ones report their statuses and fail only if none planned.
+    given = args.object is not None
+    return 0 if (ok == len(summaries) or (not given and ok > 0)) else 1
 
 
 def cmd_planner_data(args: argparse.Namespace) -> int:
