@@ -109,7 +109,8 @@ class PlanRenderer:
         with mujoco.Renderer(self.model, height, width) as r:
             cam = mujoco.MjvCamera()
             cam.lookat[:] = lookat
-            cam.distance, cam.azimuth, cam.elevation = 0.5, 150.0, -25.0
+            spread = float(np.max(np.ptp(traj["object_pos"], axis=0)))  # a throw needs a wider view
+            cam.distance, cam.azimuth, cam.elevation = 0.45 + 1.2 * spread, 150.0, -25.0
             for k in steps:
                 d.qpos[:] = self.qpos(traj, k)
                 mujoco.mj_kinematics(self.model, d)
