@@ -350,7 +350,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     summaries = run_plan(object_type=args.object, sizes=sizes, at=parse_vec(args.at, 2, "at"), yaw=args.yaw,
                          target=parse_vec(args.target, 2, "target"), target_z=args.target_z, throw=args.throw,
                          sequence=args.sequence, budget=args.budget, seed=args.seed, out_dir=args.out,
-                         render=not args.no_render, gif=args.gif, repeat=args.repeat)
+                         render=not args.no_render, gif=args.gif, repeat=args.repeat,
+                         breakdown=not args.no_breakdown)
     ok = sum(s["status"] == "ok" for s in summaries)
     print(f"{ok} of {len(summaries)} plans ok")
     # A given query must plan; random ones report their statuses and fail only if none planned.
@@ -468,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--repeat", type=int, default=20, help="timed calls per plan for the latency")
     s.add_argument("--no-render", action="store_true")
+    s.add_argument("--no-breakdown", action="store_true", help="skip the per-stage latency (3 more compiles)")
     s.add_argument("--gif", action="store_true", help="also write a playback GIF")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "plan"))
     s.set_defaults(fn=cmd_plan)

@@ -28,6 +28,7 @@ REACH_GOAL = 0.95  # issue 5: reachability net agrees with the arm IK
 THROW_TOL = 0.02  # m, issue 5
 FK_TOL = 1e-4  # m, arm FK of the planned arm angles against the planned palm pose
 OBSTACLE_CENTRE, OBSTACLE_RADIUS = [0.07, 0.09, 0.015], 0.015
+FAR_CENTRE = [-0.3, -0.4, 0.015]
 
 
 @pytest.fixture(scope="module")
@@ -41,10 +42,12 @@ def start(planner: Planner):
 
 
 def _query(planner, start, obstacle: bool = False, **kw):
+    """The test query; every query has one obstacle so that all plans share one compile: another
+    object (a 3-cm ball resting on the table) on the straight line to the target, or far away."""
     pos, quat, q = start
     shape = kw.pop("shape", make_shape("box", (0.015, 0.012, 0.018)))
-    # another object (a 3-cm ball resting on the table) right on the straight line to the target
-    extra = dict(obstacle_centres=[OBSTACLE_CENTRE], obstacle_radii=[OBSTACLE_RADIUS]) if obstacle else {}
+    centre = OBSTACLE_CENTRE if obstacle else FAR_CENTRE
+    extra = dict(obstacle_centres=[centre], obstacle_radii=[OBSTACLE_RADIUS])
     return make_query(shape, kw.pop("at", (0.12, 0.02)), kw.pop("yaw", 0.3), kw.pop("target", (0.02, 0.16)),
                       pos, quat, q, **extra, **kw)
 
@@ -261,18 +264,18 @@ def test_bad_queries_are_refused_or_reported(planner, start) -> None:
 def test_same_key_same_plan_and_one_compile(planner, start) -> None:
     q1 = _query(planner, start)
     q2 = _query(planner, start, shape=make_shape("capsule", (0.007, 0.03)), at=(0.08, 0.0), target=(0.0, 0.12))
-    a = planner.plan(q1, jax.random.key(5))
-    b = planner.plan(q1, jax.random.key(5))
+    a = planner.plan(q1, jax.random.PRNGKey(5))
+    b = planner.plan(q1, jax.random.PRNGKey(5))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     before = planner.plan_jitted._cache_size()
-    planner.plan(q2, jax.random.key(6))
+    planner.plan(q2, jax.random.PRNGKey(6))
     assert planner.plan_jitted._cache_size() == before
 
 
 def test_cli_plan_and_refusal(tmp_path) -> None:
     cmd = [sys.executable, "-m", "mjx_chop.cli", "plan", "--object", "sphere", "--sizes", "0.008", "--at", "0.1,0.0",
-           "--target", "0.0,0.12", "--repeat", "1", "--out", str(tmp_path)]
+           "--target", "0.0,0.12", "--repeat", "1", "--no-breakdown", "--out", str(tmp_path)]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "latency" in out.stdout and (tmp_path / "plan_00.npz").exists() and (tmp_path / "plan_00.png").exists()

@@ -88,7 +88,7 @@ def random_queries(key: jax.Array, n: int) -> list[tuple[ObjectShape, tuple[floa
 def run_plan(*, object_type: str | None, sizes: tuple[float, ...] | None, at: tuple[float, float] | None,
              yaw: float, target: tuple[float, float] | None, target_z: float | None, throw: bool, sequence: int,
              budget: str, seed: int, out_dir: str, render: bool = True, gif: bool = False,
-             repeat: int = 20) -> list[dict]:
+             repeat: int = 20, breakdown: bool = True) -> list[dict]:
     """Plan and report; returns one summary dict per plan."""
     if budget not in BUDGETS:
         raise unknown("planner budget", budget, BUDGETS)
@@ -115,7 +115,7 @@ def run_plan(*, object_type: str | None, sizes: tuple[float, ...] | None, at: tu
         qkey = jax.random.fold_in(key, i)
         validate_query(query, throw)
         result, total = timed(planner.plan_jitted, planner.params, query, qkey, throw=throw, repeat=repeat)
-        stages = stage_latency(planner, query, qkey, throw, repeat=max(repeat // 2, 3))
+        stages = stage_latency(planner, query, qkey, throw, repeat=max(repeat // 2, 3)) if breakdown else {}
         latency = {"plan_p50_ms": total["p50_ms"], "plan_p95_ms": total["p95_ms"],
                    "first_call_s_incl_compile": total["first_call_ms"] / 1e3,
                    **{f"{k}_p50_ms": v["p50_ms"] for k, v in stages.items()}}
@@ -147,10 +147,11 @@ def _report(i: int, result: PlanResult, query: PlanQuery, planner: Planner, thro
     print(f"    phases s: approach {d[0]:.2f}, grasp {d[1]:.2f}, relocate {d[2]:.2f}, throw {d[3]:.2f}, "
           f"release {d[4]:.2f}; {int(result.trajectory.n_steps)} steps at 100 Hz; chosen candidate "
           f"{int(result.chosen)} (bin {int(result.candidate_bins[int(result.chosen)])})")
+    stages = (f"stages p50: grasp {latency['grasp_selection_p50_ms']:.1f}, paths {latency['paths_p50_ms']:.1f}, "
+              f"trajectory+arm IK {latency['trajectory_and_arm_ik_p50_ms']:.1f} ms; "
+              if "paths_p50_ms" in latency else "")
     print(f"    latency ({budget}): plan p50 {latency['plan_p50_ms']:.1f} ms, p95 {latency['plan_p95_ms']:.1f} ms; "
-          f"stages p50: grasp {latency['grasp_selection_p50_ms']:.1f}, paths {latency['paths_p50_ms']:.1f}, "
-          f"trajectory+arm IK {latency['trajectory_and_arm_ik_p50_ms']:.1f} ms; first call (compile) "
-          f"{latency['first_call_s_incl_compile']:.1f} s")
+          f"{stages}first call (compile) {latency['first_call_s_incl_compile']:.1f} s")
     pictures: list[str] = []
     if render and status == "ok":
         traj = trajectory_arrays(result)
