@@ -12,7 +12,6 @@ shape against a fresh initialization and refuses anything else.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -152,8 +151,3 @@ def load(spec: NetSpec, path: str) -> Any:
                               f"{k} is {np.shape(got.get(k)) if k in got else 'missing'}, want {np.shape(v)}")
     params = serialization.from_state_dict(template, raw)
     return jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), params)
-
-
-def load_meta(path: str) -> dict:
-    with open(path + ".json") as f:
-        return json.load(f)
