@@ -29,7 +29,7 @@ import optax
 
 from mjx_chop.errors import ConfigError
 from mjx_chop.planner import networks as N
-from mjx_chop.planner.grasp import (EulerGrid, GraspGeometry, ObjectShape, grasp_cost, rest_height, shape_features,
+from mjx_chop.planner.grasp import (EulerGrid, GraspGeometry, ObjectShape, check_shape, grasp_cost, rest_height, shape_features,
                                     surface_along)
 from mjx_chop.planner.reach import GripFrame, reach_features
 from mjx_chop.planner.trajectory import Obstacles, bezier, clearance, plan_path
@@ -149,6 +149,9 @@ class Planner:
         self.params = (config_params, reach_params)
         self.kin = geom.kinematics
         self.plan_jitted = jax.jit(self._plan_impl, static_argnames=("throw",))  # (params, query, key, throw=)
+        self._stages = {"grasp": jax.jit(self.select, static_argnames=("throw",)),
+                        "paths": jax.jit(self.optimize_paths),
+                        "trajectory": jax.jit(self.assemble, static_argnames=("throw",))}
 
     @classmethod
     def from_shipped(cls, config: PlannerConfig = PlannerConfig(), morphology: str = "standard",
@@ -423,10 +426,9 @@ class Planner:
         return self.assemble(sel, self.optimize_paths(sel, query, key), query, throw)
 
     def stage_functions(self) -> dict[str, Any]:
-        """The three stages jitted separately (for the latency breakdown): grasp, paths, trajectory."""
-        return {"grasp": jax.jit(self.select, static_argnames=("throw",)),
-                "paths": jax.jit(self.optimize_paths),
-                "trajectory": jax.jit(self.assemble, static_argnames=("throw",))}
+        """The three stages jitted separately (for the latency breakdown): grasp, paths, trajectory.
+        Built once per planner, so a sequence of queries compiles each stage once."""
+        return self._stages
 
     # ------------------------------------------------------------ host API
     def plan(self, query: PlanQuery, key: jax.Array | None = None, throw: bool = False) -> PlanResult:
@@ -438,8 +440,6 @@ class Planner:
 
 def validate_query(query: PlanQuery, throw: bool = False) -> None:
     """Refuse NaN poses, objects outside the size table, objects or targets off the table."""
-    from mjx_chop.planner.grasp import check_shape
-
     check_shape(query.shape)
     for name in ("object_pos", "object_yaw", "target_pos", "stick_pos", "stick_quat", "stick_phi", "arm_q"):
         value = np.asarray(getattr(query, name))
