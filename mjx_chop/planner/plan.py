@@ -62,11 +62,14 @@ class PlannerConfig:
     dt: float = 0.01  # s, 100 Hz
     max_steps: int = 600  # fixed trajectory length (6 s); longer plans are refused
     # Path optimization budget. Defaults are the real-time setting measured on the 2-core CPU
-    # (≈17 ms per query); ``FINE`` is the thorough one (cost sampled at ≤10 ms, 8 starts).
+    # (bench-plan: 20 queries with an obstacle each); ``FINE`` is the thorough one (cost sampled at
+    # ≤10 ms, 8 starts). The zoom (strong Wolfe) line search: Armijo backtracking, once the float32
+    # cost stops decreasing near the optimum, failed every trial and spent its 8 steps in each of
+    # the last iterations (twice the time, and 1 more of 20 bench queries collided).
     path_samples: int = 48  # cost integration points per path
-    path_starts: int = 4
-    path_iterations: int = 15
-    path_linesearch: str = "backtracking"
+    path_starts: int = 3
+    path_iterations: int = 20
+    path_linesearch: str = "zoom"
     margin: float = 0.01  # m, clog barrier margin
     relocate_lift: float = 0.04  # m: the relocate path's starts lift the object off the table first
     barrier_weight: float = 10.0  # weight of the mean clog term against the path length (m); 1 let a
@@ -399,13 +402,21 @@ class Planner:
         # Arm along the path, continuity through the previous step's solution.
         rots = quat_to_mat(lower_quat)
 
-        # Swivel grid centred on the previous step's swivel, so the arm continues smoothly.
-        def arm_step(q_prev, x):
-            res = self.frame.arm_solution(x[0], x[1], q_prev, cfg.trajectory_swivel)
-            return jnp.where(res.reachable, res.q, q_prev), (res.q, res.reachable)
+        # Swivel grid centred on the previous step's swivel, so the arm continues smoothly. The
+        # loop runs over the plan's own steps only (a while loop, not a scan over max_steps: a
+        # typical plan is under half of it); later entries repeat the last step.
+        n_valid = jnp.minimum(n_steps, cfg.max_steps)
 
-        _, (arm_q, arm_ok) = jax.lax.scan(arm_step, query.arm_q, (lower_pos, rots))
+        def arm_step(i, carry):
+            q_prev, qs, oks = carry
+            res = self.frame.arm_solution(lower_pos[i], rots[i], q_prev, cfg.trajectory_swivel)
+            return jnp.where(res.reachable, res.q, q_prev), qs.at[i].set(res.q), oks.at[i].set(res.reachable)
+
+        init = (query.arm_q, jnp.zeros((cfg.max_steps, 7)), jnp.zeros(cfg.max_steps, bool))
+        _, arm_q, arm_ok = jax.lax.fori_loop(0, n_valid, arm_step, init)
         valid = jnp.arange(cfg.max_steps) < n_steps
+        arm_q = jnp.where(valid[:, None], arm_q, arm_q[n_valid - 1])
+        arm_ok = jnp.where(valid, arm_ok, arm_ok[n_valid - 1])
         all_reach = jnp.all(arm_ok | ~valid)
         finite = jnp.all(jnp.isfinite(stick_pos)) & jnp.all(jnp.isfinite(arm_q)) & jnp.all(jnp.isfinite(lengths))
         status = jnp.select(

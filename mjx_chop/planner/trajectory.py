@@ -105,7 +105,8 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
     """Optimize the two inner control points from ``n_starts`` starts (straight line + random
     lifts up to ``lift`` m; every start raised by ``base_lift`` m, e.g. to lift a carried object off
     the table first), keep the cheapest. ``linesearch``: "zoom" (strong Wolfe, optax's
-    default for L-BFGS) or "backtracking" (Armijo; fewer cost evaluations per iteration)."""
+    default for L-BFGS) or "backtracking" (Armijo; cheaper per trial, but it fails every trial once
+    the float32 cost stalls near the optimum, so it is slower overall in practice)."""
     straight = jnp.stack([p0 + (p3 - p0) / 3.0, p0 + 2.0 * (p3 - p0) / 3.0]) + jnp.array([0.0, 0.0, 1.0]) * base_lift
     noise = jax.random.uniform(key, (n_starts, 2, 3), minval=-0.5, maxval=1.0) * lift
     noise = noise.at[0].set(0.0)
