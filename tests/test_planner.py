@@ -237,11 +237,20 @@ def test_throw_lands_on_target(planner, start) -> None:
     release = int(np.argmax(phase == PHASES.index("release")))
     p, v = tr["object_pos"][release], tr["object_vel"][release]
     np.testing.assert_allclose(v, np.asarray(res.release_velocity), atol=1e-4)
-    # The sampled positions carry that velocity (finite difference within the swing's a·dt).
+    # The swing is a rotation (paper: move to the release position, then rotate): the lower stick
+    # turns by at least throw_swing_angle.
+    swing = np.flatnonzero(phase == PHASES.index("throw"))
+    assert len(swing) >= 2
+    q_lower = tr["stick_quat"][:, 1]
+    turned = 2 * np.arccos(min(1.0, abs(float(np.dot(q_lower[swing[0]], q_lower[release])))))
+    assert turned >= planner.config.throw_swing_angle - 1e-3, turned
+    # The sampled positions carry that velocity: the backward difference at the release is within
+    # half a step of the sampled acceleration (Taylor; 30 % slack for its growth over the step).
     dt = planner.config.dt
-    accel = np.linalg.norm(v) / float(res.durations[3])
-    fd = (tr["object_pos"][release] - tr["object_pos"][release - 1]) / dt
-    assert np.linalg.norm(fd - v) <= accel * dt * 1.01
+    x = tr["object_pos"]
+    fd = (x[release] - x[release - 1]) / dt
+    accel = np.linalg.norm(x[release] - 2 * x[release - 1] + x[release - 2]) / dt ** 2
+    assert np.linalg.norm(fd - v) <= 0.65 * accel * dt, (fd, v, accel)
     # Projectile without drag from the release state down to the target height.
     vz, dz = v[2], p[2] - target[2]
     t_land = (vz + np.sqrt(vz ** 2 + 2 * GRAVITY * dz)) / GRAVITY

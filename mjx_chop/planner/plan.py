@@ -8,7 +8,8 @@ objects as sphere obstacles. Phases (``PHASES``):
 0 approach — Bézier path from the current lower-stick pose to the grasp pose (tips open);
 1 grasp    — tips close on the object (φ → φ_grasp) in ``close_s``;
 2 relocate — Bézier path carrying the object to the target (or, for a throw, to the wind-up);
-3 throw    — (throws only) constant acceleration from rest to the release velocity;
+3 throw    — (throws only) the sticks rotate about a pivot near the wrist with constant angular
+             acceleration from rest, so the object reaches the release velocity at the release;
 4 release  — the tips open (φ → φ_open); a thrown object flies as a projectile, no drag.
 
 Grasp selection: configuration network → top-k bins (object frame) → world poses by the
@@ -33,8 +34,8 @@ from mjx_chop.planner.grasp import (EulerGrid, GraspGeometry, ObjectShape, check
                                     surface_along)
 from mjx_chop.planner.reach import GripFrame, reach_features
 from mjx_chop.planner.trajectory import Obstacles, bezier, clearance, plan_path
-from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_z
-from mjx_chop.scene.chopsticks import quat_angle, quat_slerp
+from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_axis_angle, rot_z
+from mjx_chop.scene.chopsticks import quat_angle, quat_conj, quat_mul, quat_slerp
 
 PHASES = ("approach", "grasp", "relocate", "throw", "release")
 STATUS = ("ok", "no reachable grasp", "target unreachable", "path leaves the arm's reach", "trajectory too long",
@@ -65,9 +66,10 @@ class PlannerConfig:
     # (bench-plan: 20 queries with an obstacle each); ``FINE`` is the thorough one (cost sampled at
     # ≤10 ms, 8 starts). The zoom (strong Wolfe) line search: Armijo backtracking, once the float32
     # cost stops decreasing near the optimum, failed every trial and spent its 8 steps in each of
-    # the last iterations (twice the time, and 1 more of 20 bench queries collided).
+    # the last iterations (twice the time, and 1 more of 20 bench queries collided). 2, 3 and 4
+    # starts gave the same statuses on 80 random queries with an obstacle (60 ok, 3 collide).
     path_samples: int = 48  # cost integration points per path
-    path_starts: int = 3
+    path_starts: int = 2
     path_iterations: int = 20
     path_linesearch: str = "zoom"
     margin: float = 0.01  # m, clog barrier margin
@@ -77,7 +79,7 @@ class PlannerConfig:
     n_swivel: int = 32  # arm IK swivel samples for the candidates' checks
     trajectory_swivel: int = 16  # along the trajectory (plus the fine grid around the last step's swivel)
     throw_lift: float = 0.12  # m, release point above the grasp point
-    throw_swing: float = 0.08  # m, length of the accelerating throw segment
+    throw_swing_angle: float = 0.5  # rad the sticks turn (at least) while spinning up to the release
 
 
 FINE = PlannerConfig(path_samples=120, path_starts=8, path_iterations=60, path_linesearch="zoom", n_swivel=64)
@@ -271,6 +273,35 @@ class Planner:
         velocity = jnp.concatenate([v_h * direction, v_h[None]])
         return release, velocity, flight
 
+    def swing(self, release_pos: jax.Array, release_quat: jax.Array, release_com: jax.Array,
+              release_vel: jax.Array) -> dict[str, jax.Array]:
+        """Throw swing (paper §7.2.2: move to the release position, then rotate to reach the release
+        velocity): a rotation of the sticks about a fixed pivot with constant angular acceleration
+        from rest, ending at the release pose (lower stick at ``release_pos`` / ``release_quat``,
+        object CoM at ``release_com``) with the object moving at ``release_vel`` (3,) m/s.
+
+        The pivot is the palm origin shifted along the release velocity until the lever from the
+        pivot to the object is perpendicular to it (a rotation cannot add radial speed), so the
+        wrist flicks the sticks: ω = |v| / lever about lever × v̂. The swing lasts whole control
+        steps, at least ``throw_swing_angle``; returns the pivot (3,) m, unit axis (3,), ω rad/s at
+        the release, total angle rad, duration s and the wind-up pose (lower stick position, quat)."""
+        cfg = self.config
+        palm, _ = self.frame.palm_pose(release_pos, quat_to_mat(release_quat))
+        speed = jnp.linalg.norm(release_vel)
+        v_hat = release_vel / jnp.maximum(speed, 1e-9)
+        lever = release_com - palm
+        lever = lever - jnp.dot(lever, v_hat) * v_hat  # ⟂ v
+        length = jnp.maximum(jnp.linalg.norm(lever), 1e-3)
+        pivot = release_com - lever
+        axis = jnp.cross(lever, v_hat) / length
+        omega = speed / length
+        swing_s = jnp.ceil(2.0 * cfg.throw_swing_angle / jnp.maximum(omega, 1e-6) / cfg.dt) * cfg.dt
+        angle = 0.5 * omega * swing_s  # constant angular acceleration omega / swing_s from rest
+        back = rot_axis_angle(axis, -angle)
+        return {"pivot": pivot, "axis": axis, "omega": omega, "angle": angle, "swing_s": swing_s,
+                "release_pos": release_pos, "windup_pos": pivot + back @ (release_pos - pivot),
+                "windup_quat": quat_mul(mat_to_quat(back), release_quat)}
+
     def select(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
         """Stage 1: grasp selection and the two path problems (approach, relocate)."""
         cfg = self.config
@@ -284,13 +315,18 @@ class Planner:
 
         if throw:
             release_com, release_vel, flight = self._release_state(query, grasp_pos)
-            swing_s = jnp.ceil(2.0 * cfg.throw_swing / jnp.maximum(jnp.linalg.norm(release_vel), 1e-6) / cfg.dt) * cfg.dt
-            windup_com = release_com - 0.5 * release_vel * swing_s
-            relocate_end = grasp_pos + (windup_com - query.object_pos)
+            release_stick = grasp_pos + (release_com - query.object_pos)  # grasp orientation at the release
+            swing = self.swing(release_stick, grasp_quat, release_com, release_vel)
+            relocate_end, relocate_quat = swing["windup_pos"], swing["windup_quat"]
         else:
-            release_vel, flight, swing_s = jnp.zeros(3), jnp.zeros(()), jnp.zeros(())
+            release_vel, flight = jnp.zeros(3), jnp.zeros(())
             release_com = query.target_pos
             relocate_end = grasp_pos + (query.target_pos - query.object_pos)
+            relocate_quat = grasp_quat
+            swing = {"pivot": jnp.zeros(3), "axis": jnp.zeros(3), "omega": jnp.zeros(()), "angle": jnp.zeros(()),
+                     "swing_s": jnp.zeros(()), "release_pos": relocate_end, "windup_pos": relocate_end,
+                     "windup_quat": grasp_quat}
+        swing_s = swing["swing_s"]
 
         # Paths: approach (sticks open, table + other objects) and relocate (object carried), vmapped.
         r_stick = self.geom.stick_radius
@@ -305,13 +341,13 @@ class Planner:
         starts = jnp.stack([query.stick_pos, grasp_pos])
         ends = jnp.stack([grasp_pos, relocate_end])
         q_starts = jnp.stack([query.stick_quat, grasp_quat])
-        q_ends = jnp.stack([grasp_quat, grasp_quat])
+        q_ends = jnp.stack([grasp_quat, relocate_quat])
 
         return {**cand, "usable": usable, "chosen": chosen, "grasp_pos": grasp_pos, "grasp_quat": grasp_quat,
                 "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
                 "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing_s": swing_s,
-                "relocate_end": relocate_end, "starts": starts, "ends": ends, "q_starts": q_starts,
-                "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
+                "relocate_end": relocate_end, "relocate_quat": relocate_quat, "swing": swing, "starts": starts,
+                "ends": ends, "q_starts": q_starts, "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
 
     def optimize_paths(self, sel: dict[str, jax.Array], query: PlanQuery, key: jax.Array):
         """Stage 2: both Bézier paths, vmapped (PathResult with a leading axis of 2)."""
@@ -359,18 +395,24 @@ class Planner:
         q_app = quat_slerp(jnp.broadcast_to(query.stick_quat, (cfg.max_steps, 4)),
                            jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4)), u)
         q_grasp = jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4))
+        q_rel = quat_slerp(q_grasp, jnp.broadcast_to(sel["relocate_quat"], (cfg.max_steps, 4)), u)
+        swing = sel["swing"]
         if throw:
-            accel = release_vel / jnp.maximum(swing_s, 1e-9)
-            pos_throw = relocate_end + 0.5 * accel * (local[:, None] ** 2)
-            release_stick = relocate_end + 0.5 * release_vel * swing_s
+            # Rotation about the pivot, angle θ(t) − angle with θ = ½ α t² (0 at the release).
+            spin = swing["omega"] / jnp.maximum(swing_s, 1e-9)  # α, rad/s²
+            turn = jax.vmap(rot_axis_angle, in_axes=(None, 0))(swing["axis"], 0.5 * spin * local ** 2 - swing["angle"])
+            release_stick = swing["release_pos"]
+            pos_throw = swing["pivot"] + jnp.einsum("lij,j->li", turn, release_stick - swing["pivot"])
+            q_throw = quat_mul(mat_to_quat(turn), q_grasp)
         else:
             pos_throw = jnp.broadcast_to(relocate_end, (cfg.max_steps, 3))
+            q_throw = q_grasp
             release_stick = relocate_end
-        sel = lambda a, b, c, d, e: jnp.select(  # noqa: E731
+        by_phase = lambda a, b, c, d, e: jnp.select(  # noqa: E731
             [phase[:, None] == 0, phase[:, None] == 1, phase[:, None] == 2, phase[:, None] == 3], [a, b, c, d], e)
-        lower_pos = sel(pos_app, jnp.broadcast_to(grasp_pos, pos_app.shape), pos_rel, pos_throw,
+        lower_pos = by_phase(pos_app, jnp.broadcast_to(grasp_pos, pos_app.shape), pos_rel, pos_throw,
                         jnp.broadcast_to(release_stick, pos_app.shape))
-        lower_quat = jnp.where(phase[:, None] == 0, q_app, q_grasp)
+        lower_quat = by_phase(q_app, q_grasp, q_rel, q_throw, q_grasp)
         phi_now = query.stick_phi
         phi = jnp.select([phase == 0, phase == 1, phase == 4],
                          [phi_now + (phi_open - phi_now) * _smooth(u), phi_open + (phi_grasp - phi_open) * _smooth(u),
@@ -386,16 +428,20 @@ class Planner:
             flying = release_com + release_vel * tf + 0.5 * jnp.array([0.0, 0.0, -GRAVITY]) * tf ** 2
             fly_vel = jnp.where(local[:, None] < flight, release_vel + jnp.array([0.0, 0.0, -GRAVITY]) * tf, 0.0)
             after = flying
-            throw_vel = release_vel / jnp.maximum(swing_s, 1e-9) * local[:, None]
+            omega_t = (swing["omega"] / jnp.maximum(swing_s, 1e-9)) * local[:, None] * swing["axis"]  # (L, 3) rad/s
+            throw_vel = jnp.cross(omega_t, carried - swing["pivot"])
         else:
             after = jnp.broadcast_to(query.target_pos, (cfg.max_steps, 3))
             fly_vel = jnp.zeros((cfg.max_steps, 3))
             throw_vel = jnp.zeros((cfg.max_steps, 3))
-        object_pos = sel(jnp.broadcast_to(query.object_pos, carried.shape), jnp.broadcast_to(query.object_pos, carried.shape),
+        object_pos = by_phase(jnp.broadcast_to(query.object_pos, carried.shape), jnp.broadcast_to(query.object_pos, carried.shape),
                          carried, carried, after)
         fd_vel = jnp.concatenate([jnp.diff(carried, axis=0) / cfg.dt, jnp.zeros((1, 3))])
-        object_vel = sel(jnp.zeros_like(carried), jnp.zeros_like(carried), fd_vel, throw_vel, fly_vel)
-        object_quat = jnp.broadcast_to(obj_quat0, (cfg.max_steps, 4))
+        object_vel = by_phase(jnp.zeros_like(carried), jnp.zeros_like(carried), fd_vel, throw_vel, fly_vel)
+        # The carried object turns with the sticks (only a throw's relocation and swing turn them).
+        carried_quat = quat_mul(lower_quat, quat_mul(quat_conj(grasp_quat), obj_quat0))
+        held = ((phase == 2) | (phase == 3))[:, None]
+        object_quat = jnp.where(held, carried_quat, jnp.broadcast_to(obj_quat0, (cfg.max_steps, 4)))
         in_contact = (phase == 2) | (phase == 3) | ((phase == 1) & (u >= 1.0))
         contact = jnp.stack([in_contact, in_contact], axis=-1)
 
