@@ -224,25 +224,41 @@ def cmd_poses(args: argparse.Namespace) -> int:
     from mjx_chop.grip.styles import enumerate_styles
     from mjx_chop.sim.render import save_png
 
+    if args.search < 1:
+        raise ConfigError(f"--search {args.search}: must be ≥ 1 (1 = no search)")
     ik, (spec_red, m_red), m_full = _grip_ik(args.hand)
     styles = enumerate_styles(len(ik.fingers))
     x = np.stack([ik.default_x(s) for s in styles])
     result = P.solve_styles(ik, styles, x)
     images, records = [], []
-    print(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'min free clear mm':>17} {'drift mm s1 s2':>16}")
+    print(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'min free clear mm':>17} "
+          f"{'drift mm s1 s2':>16}  hold search (styles whose sticks drift > {1000 * P.HOLD_BOUND:.0f} mm at default x)")
+    n_held = 0
     for i, s in enumerate(styles):
         rec = P.pose_record(ik, s, x[i], result, i)
         q = [rec["q_rad"][j] for j in ik.kin.joint_names]
         drift = P.hold_drift(spec_red, m_red, ik.info, P.scene_qpos(m_red, ik, q), s, args.hold)
-        rec["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
+        rec["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist(), "held": bool(drift.max() < P.HOLD_BOUND)}
+        search_text = "-"
+        if drift.max() >= P.HOLD_BOUND and args.search > 1:
+            found = P.hold_search(ik, spec_red, m_red, s, args.search, args.hold)
+            rec["hold_search"] = found
+            d1, d2 = (1000 * v for v in found["drift_m"])
+            search_text = (f"held after {found['tried']} of {found['reached']} reached candidates: drift {d1:.1f} / "
+                           f"{d2:.1f} mm, residual {1000 * found['residual_m']:.2f} mm" if found["held"]
+                           else f"none of {found['tried']} reached candidates held")
+        n_held += bool(drift.max() < P.HOLD_BOUND or rec.get("hold_search", {}).get("held", False))
         records.append(rec)
         free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]
         print(f"{str(s):<11} {s.name or '-':<16} {1000 * max(rec['residual_m'].values()):>12.2f} "
               f"{1000 * max(rec['penetration_m'].values()):>10.2f} "
-              f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}")
+              f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}"
+              f"  {search_text}", flush=True)
         images.append(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
     out = save_png(P.contact_sheet(images, columns=3), args.out)
-    write_json({"hand": args.hand, "poses": records}, os.path.splitext(out)[0] + ".json")
+    write_json({"hand": args.hand, "hold_seconds": args.hold, "hold_bound_m": P.HOLD_BOUND, "poses": records},
+               os.path.splitext(out)[0] + ".json")
+    print(f"{n_held} of {len(styles)} styles hold their sticks for {args.hold:g} s (default x or the hold search)")
     print(f"wrote {out}")
     return 0
 
@@ -414,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("poses", help="IK for every style at default x: contact sheet PNG + JSON + hold drift")
     s.add_argument("--hand", default="standard")
     s.add_argument("--hold", type=float, default=2.0)
+    s.add_argument("--search", type=int, default=17,
+                   help="IK candidates near default x tried when a style's default pose drops a stick (1: none; "
+                        "17 reuses the all-styles IK compile)")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "poses_standard.png"))
     s.set_defaults(fn=cmd_poses)
     s = sub.add_parser("keyframes", help="ship the grip IK pose that the scene keyframe starts from")

@@ -152,3 +152,11 @@ def test_ik_poses_hold_the_sticks(ik, all_styles) -> None:
     held = [k for k, v in drifts.items() if v < HOLD_BOUND]
     assert "1,1,1,2,0" in held
     assert len(held) >= 14  # measured: all but (1,0,1,0,2), (1,1,1,1,2), (1,1,2,2,2)
+    # The styles that drop a stick at default x hold with a reached IK pose close by.
+    from mjx_chop.grip.pose import hold_search
+
+    for s in styles:
+        if str(s) not in held:
+            found = hold_search(ik, spec, m, s, n_candidates=len(styles), seconds=HOLD_SECONDS, bound=HOLD_BOUND)
+            assert found["held"], (str(s), found["drift_m"], found["tried"])
+            assert found["residual_m"] < RESIDUAL_MAX

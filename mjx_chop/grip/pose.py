@@ -122,3 +122,45 @@ def hold_drift(spec: mujoco.MjSpec, m: mujoco.MjModel, info, qpos: np.ndarray, s
     for _ in range(int(round(seconds / m.opt.timestep))):
         mujoco.mj_step(m, d)
     return np.linalg.norm(np.array([d.site(f"{s}_tip").xpos for s in STICK_NAMES]) - tips0, axis=1)
+
+
+HOLD_BOUND = 0.02  # m of stick-tip drift over the hold that still counts as held
+SEARCH_SHIFT = 0.004  # m: candidates move each contact up to this far towards the rear
+
+
+def hold_search(ik: GripIK, spec: mujoco.MjSpec, m: mujoco.MjModel, style: Style, n_candidates: int = 17,
+                seconds: float = 2.0, bound: float = HOLD_BOUND, seed: int = 0,
+                x0: np.ndarray | None = None) -> dict:
+    """Physical check with a small search: the IK pose at ``x0`` (default x) first; if its sticks
+    drift more than ``bound`` m in ``seconds``, the IK poses of ``n_candidates − 1`` nearby x (each
+    contact moved up to ``SEARCH_SHIFT`` towards the rear, seeded) are tried in order of residual,
+    reached ones only (residual < 1 mm, penetration < 0.5 mm), until one holds.
+
+    Why: without a noslip solver (MJX has none) a two- or three-point grip sits near the edge of
+    creeping out, and whether it does flips with sub-millimetre changes of the pose (measured:
+    batched vs single IK solves of the same style disagreed in the 7th digit and one held, the
+    other dropped). ``n_candidates`` = the number of styles (17 on five fingers) reuses the
+    all-styles IK compile. Returns a JSON-ready dict: held, x_m, drift_m (2,), residual_m (max),
+    tried (hold simulations run), reached (candidates that reached their contacts), q_rad."""
+    rng = np.random.default_rng(seed)
+    touching = np.asarray(style.contacts) > 0
+    base = ik.default_x(style) if x0 is None else np.asarray(x0, float)
+    lo, hi = ik.x_range
+    shifts = rng.uniform(0.0, SEARCH_SHIFT, (n_candidates - 1, len(base))) * touching
+    xs = np.concatenate([base[None], np.clip(base[None] - shifts, lo, hi)])
+    res = jax.tree.map(np.asarray, solve_styles(ik, [style] * n_candidates, xs))
+    residual = np.where(touching, res.residual, 0.0).max(axis=1)
+    penetration = np.where(touching, res.penetration, 0.0).max(axis=1)
+    reached = (residual < REACHED) & (penetration < 0.0005)
+    order = [0] + [int(i) for i in np.argsort(residual) if i != 0 and reached[i]]
+    best = None
+    for tried, i in enumerate(order, start=1):
+        drift = hold_drift(spec, m, ik.info, scene_qpos(m, ik, res.q[i]), style, seconds)
+        if best is None or drift.max() < best[1].max():
+            best = (i, drift)
+        if drift.max() < bound:
+            break
+    i, drift = best
+    return {"held": bool(drift.max() < bound), "x_m": {ik.fingers[k]: float(xs[i, k]) for k in np.flatnonzero(touching)},
+            "drift_m": drift.tolist(), "residual_m": float(residual[i]), "tried": tried, "reached": int(reached.sum()),
+            "q_rad": {j: float(v) for j, v in zip(ik.kin.joint_names, res.q[i])}}
