@@ -326,7 +326,6 @@ class Planner:
             swing = {"pivot": jnp.zeros(3), "axis": jnp.zeros(3), "omega": jnp.zeros(()), "angle": jnp.zeros(()),
                      "swing_s": jnp.zeros(()), "release_pos": relocate_end, "windup_pos": relocate_end,
                      "windup_quat": grasp_quat}
-        swing_s = swing["swing_s"]
 
         # Paths: approach (sticks open, table + other objects) and relocate (object carried), vmapped.
         r_stick = self.geom.stick_radius
@@ -345,9 +344,9 @@ class Planner:
 
         return {**cand, "usable": usable, "chosen": chosen, "grasp_pos": grasp_pos, "grasp_quat": grasp_quat,
                 "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
-                "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing_s": swing_s,
-                "relocate_end": relocate_end, "relocate_quat": relocate_quat, "swing": swing, "starts": starts,
-                "ends": ends, "q_starts": q_starts, "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
+                "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing": swing,
+                "relocate_end": relocate_end, "relocate_quat": relocate_quat, "starts": starts, "ends": ends,
+                "q_starts": q_starts, "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
 
     def optimize_paths(self, sel: dict[str, jax.Array], query: PlanQuery, key: jax.Array):
         """Stage 2: both Bézier paths, vmapped (PathResult with a leading axis of 2)."""
@@ -369,7 +368,9 @@ class Planner:
         cand, usable, chosen = sel, sel["usable"], sel["chosen"]
         grasp_pos, grasp_quat = sel["grasp_pos"], sel["grasp_quat"]
         phi_grasp, phi_open, obj_in_stick = sel["phi_grasp"], sel["phi_open"], sel["obj_in_stick"]
-        release_com, release_vel, flight, swing_s = sel["release_com"], sel["release_vel"], sel["flight"], sel["swing_s"]
+        release_com, release_vel, flight = sel["release_com"], sel["release_vel"], sel["flight"]
+        swing = sel["swing"]
+        swing_s = swing["swing_s"]
         relocate_end = sel["relocate_end"]
         lengths = paths.length
         raw = jnp.stack([
@@ -396,7 +397,6 @@ class Planner:
                            jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4)), u)
         q_grasp = jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4))
         q_rel = quat_slerp(q_grasp, jnp.broadcast_to(sel["relocate_quat"], (cfg.max_steps, 4)), u)
-        swing = sel["swing"]
         if throw:
             # Rotation about the pivot, angle θ(t) − angle with θ = ½ α t² (0 at the release).
             spin = swing["omega"] / jnp.maximum(swing_s, 1e-9)  # α, rad/s²
@@ -428,7 +428,7 @@ class Planner:
             flying = release_com + release_vel * tf + 0.5 * jnp.array([0.0, 0.0, -GRAVITY]) * tf ** 2
             fly_vel = jnp.where(local[:, None] < flight, release_vel + jnp.array([0.0, 0.0, -GRAVITY]) * tf, 0.0)
             after = flying
-            omega_t = (swing["omega"] / jnp.maximum(swing_s, 1e-9)) * local[:, None] * swing["axis"]  # (L, 3) rad/s
+            omega_t = spin * local[:, None] * swing["axis"]  # (L, 3) rad/s
             throw_vel = jnp.cross(omega_t, carried - swing["pivot"])
         else:
             after = jnp.broadcast_to(query.target_pos, (cfg.max_steps, 3))
