@@ -43,7 +43,11 @@ def stage_functions() -> dict:
         "velocity (com_vel, passive, rne)": mjx.fwd_velocity,
         "actuation + smooth acceleration": lambda m, d: mjx.fwd_acceleration(m, mjx.fwd_actuation(m, d)),
         "sensors (position, velocity)": lambda m, d: mjx.sensor_vel(m, mjx.sensor_pos(m, d)),
-        "constraint solver (Newton)": solver.solve,
+        # Alone on a settled state the warm start is already the solution, so the solver stops
+        # before its first iteration; from the smooth acceleration it iterates as in a real step.
+        "constraint solver (Newton), warm-started at the solution": solver.solve,
+        "constraint solver (Newton), started from qacc_smooth":
+            lambda m, d: solver.solve(m, d.replace(qacc_warmstart=d.qacc_smooth)),
         "sensors (acceleration: touch, force)": mjx.sensor_acc,
         "integrator (implicitfast)": mjx.implicit,
         "whole mjx.step": mjx.step,
@@ -112,7 +116,7 @@ def main() -> None:
         rows[name] = {"us_per_env_step": per_env_us, "compile_s": compile_s}
         print(f"  {name:<58} {per_env_us:>9.0f} µs per env per physics step  (compile {compile_s:.1f} s)", flush=True)
     whole = rows["whole mjx.step"]["us_per_env_step"]
-    parts = sum(v["us_per_env_step"] for k, v in rows.items() if k != "whole mjx.step")
+    parts = sum(v["us_per_env_step"] for k, v in rows.items() if k != "whole mjx.step" and "warm-started" not in k)
     print(f"MJX whole step {whole:.0f} µs vs native {1e6 * native_step_s:.0f} µs per env: native / MJX = "
           f"{1e6 * native_step_s / whole:.3f} on one thread (stages alone sum to {parts:.0f} µs)")
     write_json({"batch": args.batch, "contact_set": args.contact_set, "nq": mj_model.nq, "nv": mj_model.nv,
