@@ -67,9 +67,11 @@ class PlannerConfig:
     # ≤10 ms, 8 starts). The zoom (strong Wolfe) line search: Armijo backtracking, once the float32
     # cost stops decreasing near the optimum, failed every trial and spent its 8 steps in each of
     # the last iterations (twice the time, and 1 more of 20 bench queries collided). 2, 3 and 4
-    # starts gave the same statuses on 80 random queries with an obstacle (60 ok, 3 collide).
+    # starts gave the same statuses on 80 random queries with an obstacle (60 ok, 3 collide), but
+    # in a 10-plan sequence (`mjx-chop plan --sequence 10`, seed 0) both of 2 starts found a 1.3-m
+    # detour for one approach ("trajectory too long") where 3 and 4 found the 8-cm path.
     path_samples: int = 48  # cost integration points per path
-    path_starts: int = 2
+    path_starts: int = 3
     path_iterations: int = 20
     path_linesearch: str = "zoom"
     margin: float = 0.01  # m, clog barrier margin
