@@ -247,7 +247,7 @@ def cmd_poses(args: argparse.Namespace) -> int:
             search_text = (f"held after {found['tried']} of {found['reached']} reached candidates: drift {d1:.1f} / "
                            f"{d2:.1f} mm, residual {1000 * found['residual_m']:.2f} mm" if found["held"]
                            else f"none of {found['tried']} reached candidates held")
-        n_held += bool(drift.max() < P.HOLD_BOUND or rec.get("hold_search", {}).get("held", False))
+        n_held += rec["hold_check"]["held"] or rec.get("hold_search", {}).get("held", False)
         records.append(rec)
         free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]
         print(f"{str(s):<11} {s.name or '-':<16} {1000 * max(rec['residual_m'].values()):>12.2f} "

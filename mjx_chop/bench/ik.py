@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_chop.grip.ik import GripIK
-from mjx_chop.io import write_json
 from mjx_chop.grip.styles import enumerate_styles
+from mjx_chop.io import write_json
 from mjx_chop.scene import build, reduced_config
 
 

@@ -126,6 +126,7 @@ def hold_drift(spec: mujoco.MjSpec, m: mujoco.MjModel, info, qpos: np.ndarray, s
 
 HOLD_BOUND = 0.02  # m of stick-tip drift over the hold that still counts as held
 SEARCH_SHIFT = 0.004  # m: candidates move each contact up to this far towards the rear
+SEARCH_MAX_PENETRATION = 0.0005  # m: a candidate deeper than this into a stick is not tried
 
 
 def hold_search(ik: GripIK, spec: mujoco.MjSpec, m: mujoco.MjModel, style: Style, n_candidates: int = 17,
@@ -151,7 +152,7 @@ def hold_search(ik: GripIK, spec: mujoco.MjSpec, m: mujoco.MjModel, style: Style
     res = jax.tree.map(np.asarray, solve_styles(ik, [style] * n_candidates, xs))
     residual = np.where(touching, res.residual, 0.0).max(axis=1)
     penetration = np.where(touching, res.penetration, 0.0).max(axis=1)
-    reached = (residual < REACHED) & (penetration < 0.0005)
+    reached = (residual < REACHED) & (penetration < SEARCH_MAX_PENETRATION)
     order = [0] + [int(i) for i in np.argsort(residual) if i != 0 and reached[i]]
     best = None
     for tried, i in enumerate(order, start=1):
