@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render styles pose poses grip grip-all plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan clean
+.PHONY: install demo test models render styles pose poses grip grip-all plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness tracking-learns clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -63,10 +63,16 @@ bench-train: $(STAMP)
 bench-ik: $(STAMP)
 	$(BIN)/mjx-chop bench-ik
 
+bench-robustness: $(STAMP)
+	$(BIN)/mjx-chop bench-robustness
+
+tracking-learns: $(STAMP)
+	$(BIN)/mjx-chop tracking-learns --budget $(BUDGET) --seed $(SEED)
+
 bench-sim: $(STAMP)
 	$(BIN)/mjx-chop bench-sim
 
-bench: bench-sim bench-ik bench-train bench-plan
+bench: bench-sim bench-ik bench-train bench-robustness bench-plan
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -352,8 +352,35 @@ def cmd_grip_all(args: argparse.Namespace) -> int:
 def cmd_bench_train(args: argparse.Namespace) -> int:
     from mjx_chop.bench import train as bench_train
 
-    bench_train.run(args.impl, args.out)
+    bench_train.run(args.impl, args.out, command=_command())
     return 0
+
+
+def cmd_bench_robustness(args: argparse.Namespace) -> int:
+    from mjx_chop.bench import robustness
+
+    if args.envs < 1:
+        raise ConfigError(f"--envs={args.envs} must be ≥ 1")
+    robustness.run(num_envs=args.envs, out=args.out, command=_command())
+    return 0
+
+
+def cmd_tracking_learns(args: argparse.Namespace) -> int:
+    from mjx_chop.bench import learning
+
+    learning.run(args.budget, _int_seed(args.seed), args.out, command=_command())
+    return 0
+
+
+def _command() -> str:
+    return "mjx-chop " + " ".join(sys.argv[1:])
+
+
+def _int_seed(seed: str) -> int:
+    try:
+        return int(seed)
+    except ValueError:
+        raise ConfigError(f"--seed={seed!r} is not an integer") from None
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -475,6 +502,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--impl", default="c", help="comma list of backends")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_train.json"))
     s.set_defaults(fn=cmd_bench_train)
+    s = sub.add_parser("bench-robustness", help="share of held grips that keep the sticks vs PD-target noise σ")
+    s.add_argument("--envs", type=int, default=64, help="sims per setting and σ")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_robustness.json"))
+    s.set_defaults(fn=cmd_bench_robustness)
+    s = sub.add_parser("tracking-learns", help="train the tracking PPO on the standard grip; trained vs zero-action score")
+    s.add_argument("--budget", default="cpu", help="cpu or paper")
+    s.add_argument("--seed", default="0", help="integer seed")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "tracking_learns.json"))
+    s.set_defaults(fn=cmd_tracking_learns)
     s = sub.add_parser("plan", help="plan a relocation (random, given, a --sequence, or a --throw)")
     s.add_argument("--object", choices=("sphere", "capsule", "box"), help="object type (default: random)")
     s.add_argument("--sizes", help="comma list in m: sphere r; capsule r,length; box w,l,h")

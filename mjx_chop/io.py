@@ -25,3 +25,34 @@ def atomic_write_text(path: str, text: str) -> str:
 def write_json(record: Any, path: str) -> str:
     """Atomic JSON write, indented."""
     return atomic_write_text(path, json.dumps(record, indent=2))
+
+
+def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
+    """Where a result came from: git commit (and whether the tree had uncommitted changes), the
+    command, the config, package versions, the device and the time (UTC)."""
+    import datetime
+    import platform
+    import subprocess
+    import sys
+
+    import jax
+    import mujoco
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def git(*args: str) -> str:
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    return {
+        "git_commit": git("rev-parse", "HEAD"),
+        "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        "command": command or " ".join(sys.argv),
+        "config": config,
+        "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "jax": jax.__version__},
+        "device": jax.devices()[0].device_kind,
+        "cpu_count": os.cpu_count(),
+        "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }

@@ -1,14 +1,14 @@
 """Trainer throughput: PPO samples/s vs raw env steps/s of the tracking task, same batch, same run.
 
-``mjx-chop bench-train [--impl c,jax]`` → ``experiments/results/bench_train.json``. The raw rate
+``mjx-chop bench-train [--impl c,jax]`` → ``experiments/results/bench_train.json``.
+Raw env rates at batches 32–1024 and trainer rates at 64–1024, all measured in one process. The raw rate
 steps the batched tracking env with Gaussian actions (σ = the trainer's initial σ) inside one jitted scan (no networks, no
 updates); the trainer rate is whole PPO epochs (rollout with the policy + SGD) divided into the
 samples they collect. Both after compile, on the standard style's IK grip at default x.
 """
 from __future__ import annotations
 
-import json
-import os
+import dataclasses
 import time
 
 import jax
@@ -18,6 +18,7 @@ import numpy as np
 from mjx_chop.control.ppo import cpu_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip
 from mjx_chop.grip.ik import GripIK
+from mjx_chop.io import provenance, write_json
 from mjx_chop.grip.pose import solve_styles
 from mjx_chop.grip.styles import parse_style
 
@@ -54,9 +55,9 @@ def raw_rate(env: TrackingEnv, grip, num_envs: int, steps: int, sigma: float) ->
     return num_envs * steps / (time.perf_counter() - t), compile_s
 
 
-def trainer_rate(env: TrackingEnv, grip, calls: int = 2) -> tuple[float, float]:
-    """(samples/s after compile, compile s) of PPO epochs at the cpu budget's shapes."""
-    tr = make_train(env, cpu_budget())
+def trainer_rate(env: TrackingEnv, grip, config, calls: int = 2) -> tuple[float, float]:
+    """(samples/s after compile, compile s) of PPO epochs (rollout with the policy + SGD)."""
+    tr = make_train(env, config)
     ts = jax.jit(tr.init)(jax.random.key(0), grip)
     t = time.perf_counter()
     fn = jax.jit(tr.run_epochs).lower(ts, grip).compile()
@@ -71,23 +72,41 @@ def trainer_rate(env: TrackingEnv, grip, calls: int = 2) -> tuple[float, float]:
     return calls * c.epochs_per_call * c.samples_per_epoch / (time.perf_counter() - t), compile_s
 
 
-def run(impls: str = "c", out: str | None = None) -> dict:
+RAW_BATCHES = (32, 256, 1024)
+TRAINER_BATCHES = (64, 256, 1024)
+
+
+def run(impls: str = "c", out: str | None = None, command: str = "") -> dict:
+    """Raw env steps/s at ``RAW_BATCHES`` and trainer samples/s at ``TRAINER_BATCHES`` (the cpu
+    budget's PPO with ``num_envs`` changed, minibatches scaled to keep 8 per pass), all in this
+    process. Top level: the cpu budget's batch (``num_envs``), its trainer rate and
+    ``trainer_over_best_raw`` = that rate ÷ the best raw rate of the run."""
     rows = []
+    base = cpu_budget()
+    top: dict = {}
     for impl in impls.split(","):
         env = TrackingEnv(TrackingConfig(impl=impl))
         grip = standard_grip(env)
-        n = cpu_budget().num_envs
-        raw, raw_compile = raw_rate(env, grip, n, cpu_budget().unroll_length, cpu_budget().sigma_start)
-        train, train_compile = trainer_rate(env, grip)
-        row = {"impl": impl, "num_envs": n, "raw_env_steps_per_s": raw, "trainer_samples_per_s": train,
-               "ratio": train / raw, "raw_compile_s": raw_compile, "trainer_compile_s": train_compile,
-               "device": jax.devices()[0].device_kind}
-        rows.append(row)
-        print(f"{impl}: raw env {raw:,.0f} steps/s, trainer {train:,.0f} samples/s, ratio {train / raw:.2f} "
-              f"(batch {n}; compile {raw_compile:.1f} s / {train_compile:.1f} s)")
-    result = {"rows": rows, "cpu_count": os.cpu_count()}
+        raw = {}
+        for n in RAW_BATCHES:
+            rate, comp = raw_rate(env, grip, n, base.unroll_length, base.sigma_start)
+            raw[n] = rate
+            rows.append({"impl": impl, "kind": "raw_env", "num_envs": n, "steps_per_s": rate, "compile_s": comp})
+            print(f"{impl}: raw env batch {n:5d}: {rate:,.0f} steps/s (compile {comp:.1f} s)", flush=True)
+        best = max(raw.values())
+        for n in TRAINER_BATCHES:
+            cfg = dataclasses.replace(base, num_envs=n, minibatch_size=n * base.unroll_length // 8, epochs_per_call=1)
+            rate, comp = trainer_rate(env, grip, cfg)
+            rows.append({"impl": impl, "kind": "trainer", "num_envs": n, "samples_per_s": rate, "compile_s": comp,
+                         "over_best_raw": rate / best, "over_raw_same_batch": rate / raw[n] if n in raw else None})
+            print(f"{impl}: trainer batch {n:5d}: {rate:,.0f} samples/s = {rate / best:.2f} × best raw "
+                  f"(compile {comp:.1f} s)", flush=True)
+            if n == base.num_envs and not top:
+                top = {"impl": impl, "num_envs": n, "trainer_samples_per_s": rate,
+                       "raw_env_steps_per_s_same_batch": raw.get(n), "best_raw_env_steps_per_s": best,
+                       "best_raw_num_envs": max(raw, key=raw.get), "trainer_over_best_raw": rate / best}
+    result = {**top, "rows": rows, "device": jax.devices()[0].device_kind,
+              "provenance": provenance(command, {"ppo": dataclasses.asdict(base)})}
     if out:
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as f:
-            json.dump(result, f, indent=2)
+        write_json(result, out)
     return result

@@ -63,6 +63,12 @@ class PPOConfig:
     reward_scaling: float = 1.0
     max_grad_norm: float = 1.0
     normalize_observations: bool = True
+    # Running-statistics normalization: std floor and clip of the normalized observation. With
+    # Brax's defaults (1e-6, no clip) a feature nearly constant in the first epochs (a still
+    # joint) later normalized to thousands and saturated the policy mean: with the policy's
+    # learning rate at 0, the deterministic score fell from 0.46 to 0.12 in two epochs.
+    obs_std_min: float = 1e-3
+    obs_clip: float = 5.0
     mean_clip: float | None = 4.0  # soft bound on the policy mean, m·x/(1+|x|): keeps it inside the
     # env's action clip (tracking: ±action_limit), where exploration still changes the action
     initial_mean_scale: float = 1e-4  # variance scale of the policy-mean layer's initial weights
@@ -96,11 +102,15 @@ def paper_budget(**changes: Any) -> PPOConfig:
 
 
 def cpu_budget(**changes: Any) -> PPOConfig:
-    """About two minutes per grip on a 2-core CPU: 64 epochs of 1024 samples, the paper's learning rates,
-    σ 0.05 → 0.01 over the run."""
-    base = PPOConfig(num_envs=32, unroll_length=32, num_epochs=64, epochs_per_call=8, minibatch_size=256,
-                     updates_per_epoch=4, lr_policy=3e-5, lr_value=3e-4, sigma_start=0.05, sigma_end=0.01,
-                     sigma_decay_steps=32 * 32 * 64)
+    """Large-batch PPO for a 2-core CPU, about 5 minutes per grip on the native backend:
+    256 envs × 32 steps = 8192 samples per epoch, 96 epochs (0.79 M samples), 8 minibatches of
+    1024 per pass, 4 passes; learning rates 10× / 3× the paper's (its 3e-5 / 3e-4 suit 500 epochs
+    of 1e4 samples, not 96); σ 0.2 → 0.05 in action units (0.01 → 0.0025 rad of PD target
+    before the env's low-pass filter; the held grips keep their sticks at 0.01 rad,
+    experiments/results/grip_robustness.json)."""
+    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8, segment_length=16,
+                     minibatch_size=1024, updates_per_epoch=4, lr_policy=3e-4, lr_value=1e-3, sigma_start=0.2,
+                     sigma_end=0.05, sigma_decay_steps=256 * 32 * 96)
     return dataclasses.replace(base, **changes)
 
 
@@ -151,7 +161,10 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
     config.validate()
     c = config
     obs_size, act_size = env.observation_size, env.action_size
-    normalize = running_statistics.normalize if c.normalize_observations else (lambda x, _: x)
+    def normalize(x, stats):
+        if not c.normalize_observations:
+            return x
+        return running_statistics.normalize(x, stats, max_abs_value=c.obs_clip)
     network = ppo_networks.make_ppo_networks(
         obs_size, act_size, preprocess_observations_fn=normalize,
         policy_hidden_layer_sizes=c.hidden, value_hidden_layer_sizes=c.hidden, activation=jax.nn.relu,
@@ -224,6 +237,7 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
             info = {"reward": nxt.reward, "done": nxt.done, "lost": nxt.metrics["lost"],
                     "r_hand": nxt.metrics["r_hand"], "r_chop": nxt.metrics["r_chop"],
                     "r_contact": nxt.metrics["r_contact"], "unstable": nxt.metrics["unstable"]}
+            info |= {k: v for k, v in nxt.metrics.items() if k.startswith("reward/")}
             return state, (transition, info)
 
         state, (data, info) = jax.lax.scan(one, ts.env_state, jax.random.split(key, c.unroll_length))
@@ -247,7 +261,7 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         env_state, data, info = unroll(ts, grip, params, k_unroll)
         normalizer = ts.normalizer
         if c.normalize_observations:
-            normalizer = running_statistics.update(normalizer, data.observation)
+            normalizer = running_statistics.update(normalizer, data.observation, std_min_value=c.obs_std_min)
         # (T, E, ...) → segments (E·n_seg, segment_length, ...)
         def to_segments(a):
             a = jnp.swapaxes(a, 0, 1)  # (E, T, ...)

@@ -8,8 +8,8 @@ over a batch of them.
 * Action a (n_hand,), clipped to ±``action_limit``: δq (rad, × ``action_scale``) added to the hand's PD targets q*
   (the IK pose plus the fingertip press), clipped to the joint ranges. The arm's servos hold the
   maneuver's static pose (paper §5.1: the arm is static in this stage).
-* Reward r = exp(r_hand + r_chop + r_contact) with r_hand = −w_hand ‖q_hand − q̃_hand‖,
-  r_chop = −w_pos Σ_i ‖p_i − p̃_i‖ − w_rot Σ_i Θ(o_i, õ_i), r_contact = −w_contact Σ_i d_i
+* Reward r = exp(Σ_k reward/k), reward/k = −scale_k · error_k (``TrackingConfig.reward_scales``):
+  hand ‖q_hand − q̃_hand‖, chop_pos Σ_i ‖p_i − p̃_i‖, chop_rot Σ_i Θ(o_i, õ_i), contact Σ_i d_i
   (Θ here: the angle between stick axes, see ``axis_angle``)
   (d_i: distance of touching fingertip i to its desired contact point on its stick).
 * Done when the grip is lost (a stick centre ``lost_grip_distance`` from its reference or a
@@ -33,7 +33,8 @@ from mjx_chop.grip.geometry import HandKinematics, closest_on_segment
 from mjx_chop.scene import SceneConfig, build_spec_with_key
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.scene.layout import default_stick_layout
-from mjx_chop.sim.env import ChopsticksEnv, EnvConfig, _bcast, _finite
+from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
+from mjx_chop.sim.params import PhysicsParams
 
 
 def axis_angle(quat: jax.Array, ref_quat: jax.Array) -> jax.Array:
@@ -45,9 +46,20 @@ def axis_angle(quat: jax.Array, ref_quat: jax.Array) -> jax.Array:
     return jnp.arccos(jnp.clip(dot, -1.0, 1.0))
 
 
-def maneuver_scene() -> SceneConfig:
-    """Arm + hand + sticks, no table and no objects (the grip evaluation has none)."""
-    return SceneConfig(table=False, objects=(), contact_set="tips")
+def maneuver_scene(noslip_iterations: int = 10) -> SceneConfig:
+    """Arm + hand + sticks, no table and no objects (the grip evaluation has none).
+
+    Grip robustness (``make bench-robustness``, experiments/results/grip_robustness.json): with
+    noslip 10, hand kv 0.5 N·m·s/rad (5× the scene default) and the env's action filter
+    α 0.1, every held grip kept both sticks for 1 s under 0.01 rad of PD-target noise per
+    10 ms; without noslip none did at 0.005 rad. MJX-JAX has no noslip: for impl 'jax' pass
+    ``maneuver_scene(0)`` (the env refuses noslip there rather than dropping it)."""
+    return SceneConfig(table=False, objects=(), contact_set="tips", noslip_iterations=noslip_iterations, hand_kv=0.5)
+
+
+# error → scale: hand ‖q_hand − q̃_hand‖ (rad), chop_pos Σ_i ‖p_i − p̃_i‖ (m), chop_rot Σ_i Θ_i (rad),
+# contact Σ_i d_i (m). SPEC §5: 10, 40, 10, 10.
+REWARD_SCALES = {"hand": 10.0, "chop_pos": 40.0, "chop_rot": 10.0, "contact": 10.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,10 +77,9 @@ class TrackingConfig:
     # grips creep out under target noise (measured, zero-mean Gaussian actions for 1 s: 0.02 rad →
     # most envs lose the grip; 0.005 rad → 64 %; none with zero actions)
     action_limit: float = 4.0  # |a| clip: δq up to ±0.2 rad
-    w_hand: float = 10.0
-    w_chop_pos: float = 40.0  # per m
-    w_chop_rot: float = 10.0  # per rad
-    w_contact: float = 10.0  # per m
+    action_filter: float = 0.1  # α of the first-order low-pass on δq: δ_t = δ_{t-1} + α (a_t·scale − δ_{t-1}); 1 = off
+    # Reward r = exp(−Σ_k scale_k · error_k) (paper weights); each term is logged as reward/<k>.
+    reward_scales: dict[str, float] = dataclasses.field(default_factory=lambda: dict(REWARD_SCALES))
     lost_grip_distance: float = 0.04  # m, stick centre from its reference
     lost_grip_angle: float = 0.5  # rad, stick orientation from its reference
     max_qvel: float = 200.0
@@ -87,6 +98,14 @@ class TrackingConfig:
         for name in ("lookahead_frames", "lookahead_stride"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if not 0.0 < self.action_filter <= 1.0:
+            raise ConfigError(f"action_filter={self.action_filter!r} is out of range; allowed: (0, 1] (1 = no filter)")
+        if set(self.reward_scales) != set(REWARD_SCALES):
+            raise ConfigError(f"reward_scales has terms {sorted(self.reward_scales)}; allowed: exactly "
+                              f"{sorted(REWARD_SCALES)}")
+        for k, v in self.reward_scales.items():
+            if not v >= 0:
+                raise ConfigError(f"reward_scales[{k!r}]={v!r} must be ≥ 0")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -158,9 +177,20 @@ class TrackingEnv:
 
     @property
     def observation_size(self) -> int:
-        c = self.config
-        nj = len(self.base.joint_qadr)
-        return 2 * nj + 26 + 2 * self.n_fingers + c.lookahead_frames * 14 + 1 + self.n_maneuvers
+        """Width of the observation, from the traced shape of ``reset`` (no hand counting)."""
+        if not hasattr(self, "_obs_size"):
+            grip = jax.eval_shape(lambda: self._placeholder_grip())
+            obs = jax.eval_shape(lambda g: self.reset(jax.random.key(0), g, 0).obs, grip)
+            self._obs_size = int(obs.shape[-1])
+        return self._obs_size
+
+    def _placeholder_grip(self) -> "Grip":
+        m, f, n = self.n_maneuvers, self.n_fingers, self.n_ref
+        z = jnp.zeros
+        return Grip(init_qpos=z((m, self.mj_model.nq)), ctrl_base=z((m, self.mj_model.nu)),
+                    q_hand_ref=z((m, len(self.info.hand_joints))), ref_stick_pos=z((m, n, 2, 3)),
+                    ref_stick_quat=z((m, n, 2, 4)), valid=z((m,)), contact_local=z((f, 3)),
+                    contact_stick=z((f,), jnp.int32), contact_mask=z((f,)))
 
     # ------------------------------------------------------------------ pure pieces
     def _sticks(self, p) -> tuple[jax.Array, jax.Array]:
@@ -186,21 +216,22 @@ class TrackingEnv:
         return grip.ref_stick_pos[maneuver, t], grip.ref_stick_quat[maneuver, t]
 
     def _terms(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array) -> dict[str, jax.Array]:
+        """Errors, scaled reward terms (``reward/<k>`` = −scale_k · error_k), lost flag."""
         c = self.config
         pos, quat = self._sticks(p)
         ref_pos, ref_quat = self._reference(grip, maneuver, t)
         pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
         rot_err = axis_angle(quat, ref_quat)
-        hand_err = jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref[maneuver])
         d = self.contact_distances(p, grip)
-        r_hand = -c.w_hand * hand_err
-        r_chop = -c.w_chop_pos * jnp.sum(pos_err) - c.w_chop_rot * jnp.sum(rot_err)
-        r_contact = -c.w_contact * jnp.sum(d)
+        errors = {"hand": jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref[maneuver]),
+                  "chop_pos": jnp.sum(pos_err), "chop_rot": jnp.sum(rot_err), "contact": jnp.sum(d)}
+        terms = {f"reward/{k}": -c.reward_scales[k] * e for k, e in errors.items()}
         lost = (jnp.any(pos_err > c.lost_grip_distance) | jnp.any(rot_err > c.lost_grip_angle)
                 | (grip.valid[maneuver] < 0.5))
-        return {"r_hand": r_hand, "r_chop": r_chop, "r_contact": r_contact, "stick_pos_error": jnp.sum(pos_err),
-                "stick_rot_error": jnp.sum(rot_err), "contact_distance": jnp.sum(d), "lost": lost.astype(jnp.float32),
-                "_d": d}
+        return {**terms, "r_hand": terms["reward/hand"], "r_chop": terms["reward/chop_pos"] + terms["reward/chop_rot"],
+                "r_contact": terms["reward/contact"], "stick_pos_error": errors["chop_pos"],
+                "stick_rot_error": errors["chop_rot"], "contact_distance": errors["contact"],
+                "lost": lost.astype(jnp.float32), "_d": d}
 
     def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array) -> jax.Array:
         c = self.config
@@ -221,14 +252,15 @@ class TrackingEnv:
         return jnp.concatenate(parts).astype(jnp.float32)
 
     # ------------------------------------------------------------------ env API
-    def reset(self, key: jax.Array, grip: Grip, maneuver: jax.Array | None = None) -> State:
+    def reset(self, key: jax.Array, grip: Grip, maneuver: jax.Array | None = None,
+              params: PhysicsParams | None = None) -> State:
         """Start of a maneuver (uniform over the M maneuvers unless given). Pure; vmap over keys."""
         if maneuver is None:
             maneuver = jax.random.randint(key, (), 0, self.n_maneuvers)
         maneuver = jnp.asarray(maneuver, jnp.int32)
         qpos = grip.init_qpos[maneuver]
         ctrl = grip.ctrl_base[maneuver]
-        physics = self.base.backend.init(qpos, jnp.zeros(self.mj_model.nv, qpos.dtype), ctrl)
+        physics = self.base.backend.init(qpos, jnp.zeros(self.mj_model.nv, qpos.dtype), ctrl, params)
         t = jnp.zeros((), jnp.int32)
         terms = self._terms(physics, grip, maneuver, t)
         d = terms.pop("_d")
@@ -240,22 +272,29 @@ class TrackingEnv:
             reward=zero,
             done=1.0 - grip.valid[maneuver],
             metrics=metrics,
-            info={"t": t, "maneuver": maneuver, "truncation": zero},
+            info={"t": t, "maneuver": maneuver, "truncation": zero, "delta": jnp.zeros(self.action_size)},
         )
 
-    def ctrl(self, action: jax.Array, grip: Grip, maneuver: jax.Array) -> jax.Array:
-        a = jnp.clip(action, -self.config.action_limit, self.config.action_limit) * self.config.action_scale
-        target = grip.ctrl_base[maneuver].at[self.hand_actuators].add(a)
-        return jnp.clip(target, self.base._ctrl_lo, self.base._ctrl_hi)
+    def filtered_delta(self, action: jax.Array, delta: jax.Array) -> jax.Array:
+        """δq (rad, (n_hand,)) after this action: the clipped, scaled action through the low-pass."""
+        c = self.config
+        a = jnp.clip(action, -c.action_limit, c.action_limit) * c.action_scale
+        return delta + c.action_filter * (a - delta)
 
-    def step(self, state: State, action: jax.Array, grip: Grip) -> State:
+    def ctrl(self, delta: jax.Array, grip: Grip, maneuver: jax.Array) -> jax.Array:
+        """PD targets (rad, (nu,)): q* of the maneuver plus δq on the hand, clipped to the ranges."""
+        target = grip.ctrl_base[maneuver].at[self.hand_actuators].add(delta)
+        return jnp.clip(target, self.base.ctrl_lo, self.base.ctrl_hi)
+
+    def step(self, state: State, action: jax.Array, grip: Grip, params: PhysicsParams | None = None) -> State:
+        """One control step; ``params``: optional per-env physics (``PhysicsParams``)."""
         maneuver, t = state.info["maneuver"], state.info["t"] + 1
-        new = self.base.backend.step(state.pipeline_state, self.ctrl(action, grip, maneuver))
-        ok = _finite(new) & (jnp.max(jnp.abs(new.qvel), axis=-1) < self.config.max_qvel)
-        physics = jax.tree.map(lambda a, b: jnp.where(_bcast(ok, a), a, b), new, state.pipeline_state)
+        delta = self.filtered_delta(action, state.info["delta"])
+        physics, ok = self.base.guarded_step(state.pipeline_state, self.ctrl(delta, grip, maneuver), params)
         terms = self._terms(physics, grip, maneuver, t)
         d = terms.pop("_d")
-        reward = jnp.where(ok, jnp.exp(terms["r_hand"] + terms["r_chop"] + terms["r_contact"]), 0.0)
+        log_reward = sum(v for k, v in terms.items() if k.startswith("reward/"))
+        reward = jnp.where(ok, jnp.exp(log_reward), 0.0)
         failed = jnp.logical_not(ok) | (terms["lost"] > 0)
         truncated = jnp.logical_and(t >= self.config.episode_steps, jnp.logical_not(failed))
         done = failed | truncated
@@ -266,7 +305,8 @@ class TrackingEnv:
             reward=reward,
             done=done.astype(jnp.float32),
             metrics=metrics,
-            info={**state.info, "t": t, "maneuver": maneuver, "truncation": truncated.astype(jnp.float32)},
+            info={**state.info, "t": t, "maneuver": maneuver, "truncation": truncated.astype(jnp.float32),
+                  "delta": delta},
         )
 
 

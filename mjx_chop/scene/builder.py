@@ -108,6 +108,7 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
     opt.iterations = cfg.iterations
     opt.ls_iterations = cfg.ls_iterations
     opt.impratio = cfg.impratio
+    opt.noslip_iterations = int(cfg.noslip_iterations)
     spec.compiler.autolimits = True
     spec.compiler.degree = False  # all angles in rad
     spec.visual.global_.offwidth = 1280

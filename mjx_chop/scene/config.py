@@ -66,6 +66,7 @@ class SceneConfig:
     ls_iterations: int = 6
     cone: str = "elliptic"  # elliptic cones slip less than pyramidal ones (no noslip in MJX)
     impratio: float = 2.0  # >1 makes friction stiffer than normal force: less creep
+    noslip_iterations: int = 0  # native MuJoCo only (the original code used 100); impl 'jax' refuses > 0
     # --- contact parameters of the explicit pairs
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)  # sliding, torsional, rolling (original)
     condim: int = 4  # sliding + torsional friction, as the original code
@@ -119,6 +120,8 @@ class SceneConfig:
         for name in ("stick_half_length", "stick_radius", "stick_density", "impratio"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r} must be > 0")
+        if self.noslip_iterations < 0 or int(self.noslip_iterations) != self.noslip_iterations:
+            raise ConfigError(f"noslip_iterations={self.noslip_iterations!r} must be an integer ≥ 0")
         for name in ("condim", "pad_condim"):
             if getattr(self, name) not in (1, 3, 4, 6):
                 raise unknown(name, getattr(self, name), (1, 3, 4, 6))

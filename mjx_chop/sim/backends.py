@@ -1,25 +1,31 @@
-"""Physics backends behind one ``impl`` switch; all share the ``Physics`` state pytree.
+"""Physics backends behind one ``impl`` switch; all share the ``Physics`` state pytree and one
+signature: ``init(qpos, qvel, ctrl, params=None)`` and ``step(physics, ctrl, params=None)``,
+where ``params`` is an optional ``PhysicsParams`` (per env under vmap; None → the model's own).
 
-* ``jax``  — MJX-JAX: the reference. Differentiable, vmappable over model fields.
+* ``jax``  — MJX-JAX: the reference. Differentiable; ``params`` become vmapped model fields.
 * ``warp`` — MJX-Warp: CUDA GPUs only (needs ``warp-lang`` and ``mujoco-warp``).
-* ``c``    — native MuJoCo: the whole batch is stepped by ``mujoco.rollout`` (threaded C) inside
-  ``jax.pure_callback``. The fast path on CPU; **not differentiable**, model fields are fixed.
+* ``c``    — native MuJoCo: the whole batch is stepped by ``mujoco.batch.Batch`` (threaded C,
+  GIL released) inside ``jax.pure_callback``; ``params`` are written into the batch's expanded
+  (per-simulation) model fields. The fast path on CPU; **not differentiable**.
 
 Every backend advances ``n_substeps`` physics steps of ``sim_dt`` per control step, holding
-``ctrl`` constant, and returns the state after the last sub-step.
+``ctrl`` constant, and returns the state after the last sub-step. Sensors describe the state
+before the last sub-step in every backend (as ``mj_step`` / ``mjx.step`` leave them).
 """
 from __future__ import annotations
 
 import os
 import threading
+
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx, rollout as mj_rollout
+from mujoco import batch as mj_batch, mjx
 
 from mjx_chop.errors import ConfigError, unknown
+from mjx_chop.sim.params import PARAM_NAMES, PhysicsParams, apply_to_mjx, default_params, write_to_batch
 
 IMPLS = ("jax", "warp", "c")
 
@@ -44,7 +50,7 @@ class Physics:
 
 
 def default_impl() -> str:
-    """``c`` on CPU (measured ~15–25× faster than MJX-JAX here), ``jax`` on an accelerator."""
+    """``c`` on CPU (measured ~15–50× faster than MJX-JAX here), ``jax`` on an accelerator."""
     env = os.environ.get("MJX_CHOP_IMPL")
     if env:
         return env
@@ -57,18 +63,20 @@ class Backend:
     impl: str
 
     def __init__(self, model: mujoco.MjModel, n_substeps: int):
+        if n_substeps < 1:
+            raise ConfigError(f"n_substeps={n_substeps} must be ≥ 1")
         self.model = model
         self.n_substeps = n_substeps
 
-    def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array) -> Physics:
+    def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
         raise NotImplementedError
 
-    def step(self, physics: Physics, ctrl: jax.Array) -> Physics:
+    def step(self, physics: Physics, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
         raise NotImplementedError
 
 
 class MjxBackend(Backend):
-    """MJX (JAX or Warp implementation). ``step`` accepts an optional batched ``mjx.Model``."""
+    """MJX (JAX or Warp implementation)."""
 
     def __init__(self, model: mujoco.MjModel, n_substeps: int, impl: str = "jax"):
         super().__init__(model, n_substeps)
@@ -84,156 +92,162 @@ class MjxBackend(Backend):
                 ) from e
             if jax.default_backend() != "gpu":
                 raise ConfigError("impl 'warp' needs a CUDA GPU; this machine has none; allowed here: jax, c")
+        if impl == "jax" and model.opt.noslip_iterations > 0:
+            raise ConfigError(f"noslip_iterations={model.opt.noslip_iterations} cannot be honoured by impl 'jax' "
+                              "(MJX-JAX has no noslip solver); allowed there: 0 — use impl 'c' for noslip")
         self.mjx_model = mjx.put_model(model, impl=impl)
 
-    def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array) -> Physics:
+    def _model(self, params: PhysicsParams | None):
+        return self.mjx_model if params is None else apply_to_mjx(self.mjx_model, params)
+
+    def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
+        m = self._model(params)
         data = mjx.make_data(self.mjx_model, impl=self.impl)
         data = data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
-        data = mjx.forward(self.mjx_model, data)
-        return _from_mjx(data)
+        return _from_mjx(mjx.forward(m, data))
 
-    def step(self, physics: Physics, ctrl: jax.Array, model: mjx.Model | None = None) -> Physics:
-        m = self.mjx_model if model is None else model
+    def step(self, physics: Physics, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
+        m = self._model(params)
         data = physics.mjx_data.replace(ctrl=ctrl)
-
-        def body(_: int, d: mjx.Data) -> mjx.Data:
-            return mjx.step(m, d)
-
-        data = jax.lax.fori_loop(0, self.n_substeps, body, data)
+        data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(m, d), data)
         return _from_mjx(data)
 
 
 def _from_mjx(data: mjx.Data) -> Physics:
-    return Physics(
-        qpos=data.qpos,
-        qvel=data.qvel,
-        act=data.act,
-        ctrl=data.ctrl,
-        time=data.time,
-        sensordata=data.sensordata,
-        qacc_warmstart=data.qacc_warmstart,
-        mjx_data=data,
-    )
-
-
-_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    return Physics(qpos=data.qpos, qvel=data.qvel, act=data.act, ctrl=data.ctrl, time=data.time,
+                   sensordata=data.sensordata, qacc_warmstart=data.qacc_warmstart, mjx_data=data)
 
 
 class NativeBackend(Backend):
-    """Native MuJoCo stepped in threaded batches by ``mujoco.rollout`` behind ``pure_callback``.
+    """Native MuJoCo: ``mujoco.batch.Batch`` behind ``jax.pure_callback``.
 
     The callback receives every vmapped environment at once (``vmap_method="broadcast_all"``),
-    so one C call steps the whole batch on ``nthread`` threads. Gradients do not flow through it.
+    so one C call steps the whole batch on ``nthread`` threads (results bit-identical at any
+    thread count). The JAX-side ``Physics`` is the state: each call writes it into the batch's
+    rows, steps, and reads the new state back (warm start included), so envs can be reset,
+    selected or copied freely in JAX. One ``Batch`` per batch size is kept. Gradients do not
+    flow through it.
     """
 
     impl = "c"
 
     def __init__(self, model: mujoco.MjModel, n_substeps: int, nthread: int | None = None):
         super().__init__(model, n_substeps)
+        if nthread is not None and nthread < 1:
+            raise ConfigError(f"nthread={nthread} must be ≥ 1 (native backend threads)")
         self.nthread = nthread or max(1, os.cpu_count() or 1)
-        self._datas = [mujoco.MjData(model) for _ in range(self.nthread)]
-        self._rollout = mj_rollout.Rollout(nthread=self.nthread)
+        self._batches: dict[int, mj_batch.Batch] = {}
         self._lock = threading.Lock()
-        self.nstate = mujoco.mj_stateSize(model, _STATE_SPEC)
-        m = model
-        # Offsets of the FULLPHYSICS components (time, qpos, qvel, act, ...) in the state vector.
-        self._qpos = slice(1, 1 + m.nq)
-        self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
-        self._act = slice(1 + m.nq + m.nv, 1 + m.nq + m.nv + m.na)
-        self._tail = 1 + m.nq + m.nv + m.na  # remaining physics components, kept at reset values
-        d = mujoco.MjData(m)
-        tail = np.zeros(self.nstate)
-        mujoco.mj_getState(m, d, tail, _STATE_SPEC)
-        self._tail_values = tail[self._tail:].copy()
 
-    def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array) -> Physics:
+    _FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time", "sensordata")
+
+    def _batch(self, n: int) -> mj_batch.Batch:
+        if n not in self._batches:
+            b = mj_batch.Batch(self.model, nsim=n, nthread=min(self.nthread, n))
+            # A non-persistent batch fills a bound field from the next call on (one bound between
+            # calls reads zero until then), so every field is bound once, here, before any call.
+            b.views = {f: b.bind(f) for f in self._FIELDS}
+            self._batches[n] = b
+        return self._batches[n]
+
+    def _load(self, b: mj_batch.Batch, qpos, qvel, act, ctrl, warm, time, params: dict | None) -> None:
+        b.views["qpos"][:] = qpos
+        b.views["qvel"][:] = qvel
+        b.views["ctrl"][:] = ctrl
+        b.views["qacc_warmstart"][:] = warm
+        b.views["time"][:] = time
+        if self.model.na:
+            b.views["act"][:] = act
+        if params is not None:
+            write_to_batch(b, self.model, params)
+        elif b.expanded("pair_friction") is not None:  # an earlier call used params: back to the model's
+            base = jax.tree.map(np.asarray, default_params(self.model))
+            write_to_batch(b, self.model, {k: np.broadcast_to(getattr(base, k), (b.nsim,) + getattr(base, k).shape)
+                                           for k in PARAM_NAMES})
+
+    @staticmethod
+    def _flat(a: np.ndarray, n: int) -> np.ndarray:
+        return np.asarray(a, np.float64).reshape(n, -1)
+
+    def _host_forward(self, qpos, qvel, ctrl, *param_leaves):
         m = self.model
+        lead = qpos.shape[:-1]
+        n = int(np.prod(lead)) if lead else 1
+        params = self._param_dict(param_leaves, n)
+        with self._lock:
+            b = self._batch(n)
+            self._load(b, self._flat(qpos, n), self._flat(qvel, n), 0.0, self._flat(ctrl, n), 0.0, 0.0, params)
+            b.forward()
+            sens = b.views["sensordata"].copy()
+        return sens.reshape(*lead, m.nsensordata).astype(np.float32)
 
-        def forward(qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-            lead = qpos.shape[:-1]
-            qpos, qvel, ctrl = (np.asarray(a, np.float64).reshape(-1, a.shape[-1]) for a in (qpos, qvel, ctrl))
-            out = np.zeros((qpos.shape[0], m.nsensordata))
-            d = self._datas[0]
-            for i in range(qpos.shape[0]):
-                d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], ctrl[i]
-                # The constraint solver starts from qacc_warmstart, which the last rollout left
-                # in this MjData; a fixed start keeps the sensors (touch) deterministic.
-                d.qacc_warmstart[:] = 0.0
-                d.act[:] = 0.0
-                mujoco.mj_forward(m, d)
-                out[i] = d.sensordata
-            return out.reshape(*lead, m.nsensordata).astype(np.float32)
+    def _param_dict(self, leaves, n: int) -> dict | None:
+        if not leaves:
+            return None
+        return {name: np.asarray(v).reshape((n,) + np.shape(v)[len(np.shape(v)) - self._param_ndim[name]:])
+                for name, v in zip(PARAM_NAMES, leaves)}
 
+    @property
+    def _param_ndim(self) -> dict[str, int]:
+        return {"pair_friction": 2, "pair_solref": 2, "pair_solimp": 2, "impratio": 0, "noslip_iterations": 0,
+                "kp": 1, "kv": 1, "body_mass": 1}
+
+    def _host_step(self, qpos, qvel, act, time, ctrl, warm, *param_leaves):
+        m = self.model
+        lead = qpos.shape[:-1]
+        n = int(np.prod(lead)) if lead else 1
+        params = self._param_dict(param_leaves, n)
+        t0 = np.asarray(time, np.float64).reshape(n)
+        bad_in = ~(np.all(np.isfinite(self._flat(qpos, n)), axis=1) & np.all(np.isfinite(self._flat(qvel, n)), axis=1))
+        with self._lock:
+            b = self._batch(n)
+            act_in = self._flat(act, n) if m.na else 0.0
+            self._load(b, self._flat(qpos, n), self._flat(qvel, n), act_in, self._flat(ctrl, n), self._flat(warm, n), t0,
+                       params)
+            failed = np.zeros(n, bool)
+            try:
+                b.step(None, self.n_substeps)
+            except mj_batch.SimulationError as e:  # those sims keep their old state; mark them
+                failed[np.asarray(e.ids, int)] = True
+            out = [b.views[f].copy() for f in ("qpos", "qvel", "act", "time", "sensordata", "qacc_warmstart")]
+        qp, qv, act, tm, sens, wm = out
+        # MuJoCo resets a diverged MjData to qpos0 (time back to 0) instead of failing. Turn a
+        # non-finite input or such a silent reset into NaN so the env marks the step unstable.
+        bad = bad_in | failed | (np.abs(tm - (t0 + self.n_substeps * m.opt.timestep)) > 1e-6)
+        qp[bad] = np.nan
+        qv[bad] = np.nan
+        f32 = np.float32 if qpos.dtype == np.float32 else np.float64
+        return (qp.reshape(*lead, m.nq).astype(f32), qv.reshape(*lead, m.nv).astype(f32),
+                act.reshape(*lead, m.na).astype(f32), tm.reshape(lead).astype(f32),
+                sens.reshape(*lead, m.nsensordata).astype(f32), wm.reshape(*lead, m.nv).astype(f32))
+
+    @staticmethod
+    def _leaves(params: PhysicsParams | None) -> tuple:
+        return () if params is None else tuple(getattr(params, k) for k in PARAM_NAMES)
+
+    def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
+        m = self.model
         dtype = jnp.result_type(float)
         sens = jax.pure_callback(
-            forward, jax.ShapeDtypeStruct(qpos.shape[:-1] + (m.nsensordata,), jnp.float32), qpos, qvel, ctrl,
-            vmap_method="broadcast_all",
+            self._host_forward, jax.ShapeDtypeStruct(qpos.shape[:-1] + (m.nsensordata,), jnp.float32),
+            qpos, qvel, ctrl, *self._leaves(params), vmap_method="broadcast_all",
         )
         return Physics(
-            qpos=qpos.astype(dtype),
-            qvel=qvel.astype(dtype),
-            act=jnp.zeros(qpos.shape[:-1] + (m.na,), dtype),
-            ctrl=ctrl.astype(dtype),
-            time=jnp.zeros(qpos.shape[:-1], dtype),
-            sensordata=sens.astype(dtype),
+            qpos=qpos.astype(dtype), qvel=qvel.astype(dtype), act=jnp.zeros(qpos.shape[:-1] + (m.na,), dtype),
+            ctrl=ctrl.astype(dtype), time=jnp.zeros(qpos.shape[:-1], dtype), sensordata=sens.astype(dtype),
             qacc_warmstart=jnp.zeros(qpos.shape[:-1] + (m.nv,), dtype),
         )
 
-    def _host_step(self, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, time: np.ndarray, ctrl: np.ndarray,
-                   warm: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Step a batch (any leading shape) by ``n_substeps``; the warm start goes in, not out
-        (``mujoco.rollout`` does not return it, so each control step warm-starts from the last
-        known acceleration guess of the caller)."""
-        m = self.model
-        lead = qpos.shape[:-1]
-        flat = [np.asarray(a, np.float64).reshape(int(np.prod(lead)) if lead else 1, -1) for a in (qpos, qvel, act, ctrl, warm)]
-        qpos_, qvel_, act_, ctrl_, warm_ = flat
-        n = qpos_.shape[0]
-        state = np.empty((n, self.nstate))
-        state[:, 0] = np.asarray(time, np.float64).reshape(n)
-        state[:, self._qpos], state[:, self._qvel] = qpos_, qvel_
-        if m.na:
-            state[:, self._act] = act_
-        state[:, self._tail:] = self._tail_values
-        control = np.repeat(ctrl_[:, None, :], self.n_substeps, axis=1)
-        with self._lock:
-            st, sens = self._rollout.rollout(
-                m, self._datas, state, control, nstep=self.n_substeps, initial_warmstart=warm_,
-                skip_checks=False,
-            )
-        last, sens = st[:, -1].copy(), sens[:, -1]
-        # MuJoCo resets a diverged MjData to qpos0 (time back to 0) instead of failing. Turn a
-        # non-finite input or such a silent reset into NaN so the env marks the step unstable.
-        expected_time = state[:, 0] + self.n_substeps * m.opt.timestep
-        bad = ~np.all(np.isfinite(state[:, 1:self._tail]), axis=1) | (np.abs(last[:, 0] - expected_time) > 1e-6)
-        last[bad, 1:self._tail] = np.nan
-        f32 = np.float32 if qpos.dtype == np.float32 else np.float64
-
-        def shape(a: np.ndarray, k: int) -> np.ndarray:
-            return a.reshape(*lead, k).astype(f32)
-
-        return (
-            shape(last[:, self._qpos], m.nq),
-            shape(last[:, self._qvel], m.nv),
-            shape(last[:, self._act], m.na),
-            last[:, 0].reshape(lead).astype(f32),
-            shape(sens, m.nsensordata),
-        )
-
-    def step(self, physics: Physics, ctrl: jax.Array) -> Physics:
+    def step(self, physics: Physics, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
         p = physics
-        shapes = (
-            jax.ShapeDtypeStruct(p.qpos.shape, p.qpos.dtype),
-            jax.ShapeDtypeStruct(p.qvel.shape, p.qvel.dtype),
-            jax.ShapeDtypeStruct(p.act.shape, p.act.dtype),
-            jax.ShapeDtypeStruct(p.time.shape, p.time.dtype),
-            jax.ShapeDtypeStruct(p.sensordata.shape, p.sensordata.dtype),
-        )
-        qpos, qvel, act, time, sens = jax.pure_callback(
-            self._host_step, shapes, p.qpos, p.qvel, p.act, p.time, ctrl.astype(p.ctrl.dtype), p.qacc_warmstart,
+        ctrl = ctrl.astype(p.ctrl.dtype)
+        shapes = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in
+                       (p.qpos, p.qvel, p.act, p.time, p.sensordata, p.qacc_warmstart))
+        qpos, qvel, act, time, sens, warm = jax.pure_callback(
+            self._host_step, shapes, p.qpos, p.qvel, p.act, p.time, ctrl, p.qacc_warmstart, *self._leaves(params),
             vmap_method="broadcast_all",
         )
-        return p.replace(qpos=qpos, qvel=qvel, act=act, time=time, sensordata=sens, ctrl=ctrl.astype(p.ctrl.dtype))
+        return p.replace(qpos=qpos, qvel=qvel, act=act, time=time, sensordata=sens, ctrl=ctrl, qacc_warmstart=warm)
 
 
 def make_backend(model: mujoco.MjModel, n_substeps: int, impl: str | None = None, nthread: int | None = None) -> Backend:
@@ -244,4 +258,3 @@ def make_backend(model: mujoco.MjModel, n_substeps: int, impl: str | None = None
     if impl == "c":
         return NativeBackend(model, n_substeps, nthread)
     return MjxBackend(model, n_substeps, impl)
-

@@ -28,6 +28,7 @@ from mjx_chop.scene import SceneConfig, build
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.scene.chopsticks import quat_x_axis
 from mjx_chop.sim.backends import Backend, Physics, default_impl, make_backend
+from mjx_chop.sim.params import PhysicsParams
 
 
 @struct.dataclass
@@ -84,8 +85,8 @@ class ChopsticksEnv:
         self.joint_qadr = jnp.asarray(m.jnt_qposadr[jids])
         self.joint_dofadr = jnp.asarray(m.jnt_dofadr[jids])
         self.hand_qadr = jnp.asarray(m.jnt_qposadr[_ids(m, mujoco.mjtObj.mjOBJ_JOINT, self.scene_info.hand_joints)])
-        self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[:, 0], jnp.float32)
-        self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[:, 1], jnp.float32)
+        self.ctrl_lo = jnp.asarray(m.actuator_ctrlrange[:, 0], jnp.float32)
+        self.ctrl_hi = jnp.asarray(m.actuator_ctrlrange[:, 1], jnp.float32)
         self._sensor = {}
         for i in range(m.nsensor):
             adr, dim = int(m.sensor_adr[i]), int(m.sensor_dim[i])
@@ -136,7 +137,8 @@ class ChopsticksEnv:
 
     @property
     def observation_size(self) -> int:
-        return int(sum(self.observation_layout().values()))
+        obs = jax.eval_shape(self.reset, jax.random.key(0)).obs["state"]
+        return int(obs.shape[-1])
 
     # ----------------------------------------------------------------- pure functions
     def _observe(self, p: Physics) -> dict[str, jax.Array]:
@@ -163,14 +165,14 @@ class ChopsticksEnv:
         metrics = {"tip_error": jnp.sum(tip_err, axis=-1), "dropped": dropped.astype(jnp.float32)}
         return reward, dropped, metrics
 
-    def reset(self, key: jax.Array) -> State:
+    def reset(self, key: jax.Array, params: PhysicsParams | None = None) -> State:
         """Keyframe ``grip`` state (+ ``reset_noise`` on the hand joints). Pure; vmap over keys."""
         qpos = self._key_qpos
         if self.config.reset_noise > 0:
             noise = jax.random.uniform(key, (len(self.hand_qadr),), minval=-1.0, maxval=1.0)
             qpos = qpos.at[self.hand_qadr].add(self.config.reset_noise * noise)
         qvel = jnp.zeros(self.mj_model.nv, jnp.float32)
-        physics = self.backend.init(qpos, qvel, self._key_ctrl)
+        physics = self.backend.init(qpos, qvel, self._key_ctrl, params)
         reward, done, metrics = self._reward_done(physics)
         metrics = {**metrics, "unstable": jnp.zeros(())}
         return State(
@@ -185,20 +187,20 @@ class ChopsticksEnv:
     def ctrl_from_action(self, action: jax.Array) -> jax.Array:
         """PD targets (rad) for a normalized action in [-1, 1]^nu."""
         a = jnp.clip(action, -1.0, 1.0)
-        return jnp.clip(self._key_ctrl + self.config.action_scale * a, self._ctrl_lo, self._ctrl_hi)
+        return jnp.clip(self._key_ctrl + self.config.action_scale * a, self.ctrl_lo, self.ctrl_hi)
 
-    def step(self, state: State, action: jax.Array, model=None) -> State:
-        """One control step. ``model``: an optional (batched) ``mjx.Model`` for the jax/warp
-        backends (domain randomization by vmapped model fields)."""
-        ctrl = self.ctrl_from_action(action)
-        if model is not None:
-            if self.impl == "c":
-                raise ConfigError("impl 'c' cannot take per-env model fields; use impl 'jax' or 'warp'")
-            new = self.backend.step(state.physics, ctrl, model)
-        else:
-            new = self.backend.step(state.physics, ctrl)
-        ok = _finite(new) & (jnp.max(jnp.abs(new.qvel), axis=-1) < self.config.max_qvel)
-        physics = jax.tree.map(lambda a, b: jnp.where(_bcast(ok, a), a, b), new, state.physics)
+    def guarded_step(self, physics: Physics, ctrl: jax.Array, params: PhysicsParams | None = None,
+                     ) -> tuple[Physics, jax.Array]:
+        """One control step of the backend with the divergence guard every task uses: returns
+        (physics, ok). Where the new state is non-finite or a speed exceeds ``max_qvel``, ``ok``
+        is False and the previous state is kept."""
+        new = self.backend.step(physics, ctrl, params)
+        ok = is_stable(new, self.config.max_qvel)
+        return jax.tree.map(lambda a, b: jnp.where(_bcast(ok, a), a, b), new, physics), ok
+
+    def step(self, state: State, action: jax.Array, params: PhysicsParams | None = None) -> State:
+        """One control step. ``params``: optional per-env ``PhysicsParams`` (every backend)."""
+        physics, ok = self.guarded_step(state.physics, self.ctrl_from_action(action), params)
         reward, dropped, metrics = self._reward_done(physics)
         done = jnp.logical_or(jnp.logical_not(ok), dropped)
         metrics = {**metrics, "unstable": jnp.logical_not(ok).astype(jnp.float32)}
@@ -211,6 +213,11 @@ class ChopsticksEnv:
             metrics=metrics,
             info={**state.info, "step": state.info["step"] + 1},
         )
+
+
+def is_stable(p: Physics, max_qvel: float) -> jax.Array:
+    """True where the state is finite and every speed is below ``max_qvel`` (rad/s or m/s)."""
+    return _finite(p) & (jnp.max(jnp.abs(p.qvel), axis=-1) < max_qvel)
 
 
 def _finite(p: Physics) -> jax.Array:

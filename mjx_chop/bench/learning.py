@@ -1,0 +1,101 @@
+"""Does the tracking PPO learn? Trained vs zero-action score on one grip, with its curve.
+
+``mjx-chop tracking-learns [--budget cpu] [--seed 0]`` → ``experiments/results/
+tracking_learns.{json,png}``. The standard style's IK grip at default x; the trainer of
+``control/ppo.py`` at the named budget; after every jitted call (``epochs_per_call`` epochs) the
+deterministic policy is scored exactly as the BO scores a grip (``Trainer.evaluate``: mean
+reward per step over the three maneuvers, 0 after a lost grip). The zero-action score is the
+same evaluation with every policy weight set to 0 (policy mean 0: the PD targets stay q*).
+"""
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_chop.control.ppo import budget as ppo_budget, make_train
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
+from mjx_chop.io import provenance, write_json
+
+
+def zero_policy(params):
+    """The same parameters with the policy's weights at 0: its mean action is 0 everywhere."""
+    return params.replace(policy=jax.tree.map(jnp.zeros_like, params.policy))
+
+
+def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/results/tracking_learns.json",
+        command: str = "") -> dict:
+    from mjx_chop.bench.train import standard_grip
+
+    env = TrackingEnv(TrackingConfig())
+    grip = standard_grip(env)
+    cfg = ppo_budget(budget)
+    tr = make_train(env, cfg)
+    init = jax.jit(tr.init)
+    run_epochs = jax.jit(tr.run_epochs)
+    evaluate = jax.jit(tr.evaluate)
+    ts = init(jax.random.key(seed), grip)
+    zero = evaluate(ts.normalizer, zero_policy(ts.params), grip)
+    zero_score = float(zero.score)
+    curve = [{"epoch": 0, "env_steps": 0, "wall_s": 0.0, "eval_score": float(evaluate(ts.normalizer, ts.params, grip).score)}]
+    train_reward: list[float] = []
+    print(f"zero-action score {zero_score:.4f} (per maneuver {np.round(np.asarray(zero.per_maneuver), 4).tolist()})")
+    t0 = time.perf_counter()
+    n_calls = cfg.num_epochs // cfg.epochs_per_call
+    for call in range(n_calls):
+        ts, metrics = run_epochs(ts, grip)
+        metrics = jax.tree.map(np.asarray, metrics)
+        train_reward += [float(v) for v in metrics["reward"]]
+        ev = evaluate(ts.normalizer, ts.params, grip)
+        wall = time.perf_counter() - t0
+        steps = int(metrics["env_steps"][-1])
+        curve.append({"epoch": int(ts.epoch), "env_steps": steps, "wall_s": wall, "eval_score": float(ev.score),
+                      "eval_per_maneuver": np.asarray(ev.per_maneuver).tolist(),
+                      "eval_survived": np.asarray(ev.survived).tolist(),
+                      "train_reward_per_step": float(np.mean(metrics["reward"])),
+                      "train_lost_per_step": float(np.mean(metrics["lost"]))})
+        eta = wall / (call + 1) * (n_calls - call - 1)
+        print(f"epoch {int(ts.epoch):4d}/{cfg.num_epochs}  {steps / wall:,.0f} samples/s  "
+              f"reward/step {np.mean(metrics['reward']):.4f}  eval score {float(ev.score):.4f}  ETA {eta:.0f} s",
+              flush=True)
+    final = curve[-1]["eval_score"]
+    result = {"trained_score": final, "zero_action_score": zero_score, "ratio": final / max(zero_score, 1e-9),
+              "initial_score": curve[0]["eval_score"], "train_wall_s": curve[-1]["wall_s"], "budget": budget,
+              "seed": seed, "curve": curve, "train_reward_per_epoch": train_reward,
+              "zero_action_per_maneuver": np.asarray(zero.per_maneuver).tolist(),
+              "provenance": provenance(command, {"ppo": cfg.__dict__, "tracking": env.config.to_dict()})}
+    print(f"trained score {final:.4f} vs zero-action {zero_score:.4f}: ratio {result['ratio']:.2f} "
+          f"({result['train_wall_s']:.0f} s of training)")
+    if out:
+        write_json(result, out)
+        plot(result, out.replace(".json", ".png"))
+    return result
+
+
+def plot(result: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    c = result["curve"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot([r["env_steps"] / 1e3 for r in c], [r["eval_score"] for r in c], "o-", label="trained policy (deterministic)")
+    ax[0].axhline(result["zero_action_score"], color="gray", ls="--", label="zero action")
+    ax[0].set_xlabel("env steps (k)")
+    ax[0].set_ylabel("score (mean reward per step)")
+    ax[0].legend()
+    ax[1].plot(result["train_reward_per_epoch"])
+    ax[1].set_xlabel("epoch")
+    ax[1].set_ylabel("training reward per step (with exploration)")
+    fig.suptitle(f"tracking PPO, standard grip, budget {result['budget']}, seed {result['seed']}")
+    fig.tight_layout()
+    from mjx_chop.io import atomic_write_bytes
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
