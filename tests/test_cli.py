@@ -36,6 +36,9 @@ def test_models_json(capsys) -> None:
         (["grip", "2,1,1,1,0"], "is pruned"),
         (["grip", "standard", "--evals", "0"], "--evals=0"),
         (["grip-all", "--styles", "standard;1,1"], "has 2 entries"),
+        (["grip", "standard", "--impl", "jax"], "noslip_iterations=10 cannot be honoured by impl 'jax'"),
+        (["tracking-learns", "--seed", "one"], "--seed='one' is not an integer"),
+        (["bench-robustness", "--envs", "0"], "--envs=0 must be ≥ 1"),
     ],
 )
 def test_bad_input_exits_2(argv, message) -> None:

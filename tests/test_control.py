@@ -81,7 +81,10 @@ def test_tracking_env_smoke(env, grip) -> None:
     for _ in range(env.config.episode_steps):
         s = step(s, jnp.zeros(env.action_size), grip)
     assert float(s.done) == 1.0 and float(s.info["truncation"]) == 1.0
-    assert float(s.reward) > 0.05
+    # At 0.2 s the "left" reference is near its widest opening (φ ≈ 0.9 φ_max), which the still
+    # hand pays for in both the stick-angle and the hand term (measured 0.047); a dropped
+    # grip would end earlier with reward 0.
+    assert float(s.reward) > 0.02
 
 
 def test_tracking_config_refusals() -> None:
@@ -114,10 +117,10 @@ def test_gae_scan_equals_plain_loop() -> None:
 
 
 def test_ppo_config_refusals() -> None:
-    with pytest.raises(ConfigError, match="segment_length"):
-        PPOConfig(unroll_length=30, segment_length=16).validate()
-    with pytest.raises(ConfigError, match="minibatch_size"):
-        PPOConfig(num_envs=3, unroll_length=32, segment_length=16, minibatch_size=64).validate()
+    with pytest.raises(ConfigError, match="num_envs × unroll_length = 96 is not a multiple of minibatch_size = 64"):
+        PPOConfig(num_envs=3, unroll_length=32, minibatch_size=64).validate()
+    with pytest.raises(ConfigError, match="unroll_length=0 must be ≥ 1"):
+        PPOConfig(unroll_length=0).validate()
     from mjx_chop.control.ppo import budget
     with pytest.raises(ConfigError, match="budget"):
         budget("gpu-please")
@@ -199,7 +202,7 @@ class _PointEnv:
 
 
 def test_ppo_learns_a_tiny_task() -> None:
-    cfg = PPOConfig(num_envs=16, unroll_length=32, num_epochs=120, epochs_per_call=120, segment_length=16,
+    cfg = PPOConfig(num_envs=16, unroll_length=32, num_epochs=120, epochs_per_call=120,
                     minibatch_size=128, updates_per_epoch=4, hidden=(32, 32), lr_policy=1e-3, lr_value=3e-4,
                     sigma_start=0.5, sigma_end=0.05, sigma_decay_steps=16 * 32 * 80, max_grad_norm=1.0, mean_clip=1.0)
     tr = make_train(_PointEnv(), cfg)
@@ -215,3 +218,73 @@ def test_ppo_learns_a_tiny_task() -> None:
     # stay) 0.80. Measured after this budget: 0.68.
     assert before < 0.45
     assert after > 0.6, (before, after)
+
+
+# ----------------------------------------------------------------------------- env core pieces
+def test_reward_is_exp_of_named_scaled_terms(env, grip) -> None:
+    """reward = exp(Σ reward/<k>), reward/<k> = −scale_k · error_k; scales live in the config."""
+    s = jax.jit(env.reset, static_argnums=2)(jax.random.key(0), grip, 0)
+    s = jax.jit(env.step)(s, 0.5 * jnp.ones(env.action_size), grip)
+    terms = {k: float(v) for k, v in s.metrics.items() if k.startswith("reward/")}
+    assert set(terms) == {"reward/hand", "reward/chop_pos", "reward/chop_rot", "reward/contact"}
+    assert all(v < 0 for v in terms.values())
+    np.testing.assert_allclose(float(s.reward), np.exp(sum(terms.values())), rtol=1e-5)
+    np.testing.assert_allclose(terms["reward/chop_pos"], -env.config.reward_scales["chop_pos"]
+                               * float(s.metrics["stick_pos_error"]), rtol=1e-5)
+    with pytest.raises(ConfigError, match="reward_scales has terms"):
+        TrackingConfig(reward_scales={"hand": 1.0}).validate()
+
+
+def test_action_filter_is_a_first_order_low_pass(env) -> None:
+    c = env.config
+    a = jnp.full(env.action_size, 2.0)
+    d1 = env.filtered_delta(a, jnp.zeros(env.action_size))
+    np.testing.assert_allclose(d1, c.action_filter * 2.0 * c.action_scale, rtol=1e-6)
+    d = jnp.zeros(env.action_size)
+    for _ in range(200):
+        d = env.filtered_delta(a, d)
+    np.testing.assert_allclose(d, 2.0 * c.action_scale, rtol=1e-4)  # converges to the commanded δq
+    for bad in (0.0, 1.5):
+        with pytest.raises(ConfigError, match="action_filter"):
+            TrackingConfig(action_filter=bad).validate()
+
+
+def test_observation_size_is_the_traced_shape(env, grip) -> None:
+    s = jax.jit(env.reset, static_argnums=2)(jax.random.key(0), grip, 0)
+    assert env.observation_size == s.obs.shape[-1]
+
+
+def test_hand_reference_follows_the_opening(env, grip) -> None:
+    """q̃_hand(t) = settled pose + φ(t)·dq/dφ: static where the sticks are closed, moving with φ."""
+    from mjx_chop.grip.maneuvers import opening_angles
+
+    c = env.config
+    for m, man in enumerate(c.maneuvers):
+        phi = opening_angles(man, env.n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt)
+        q = np.asarray(grip.q_hand_ref[m])
+        k = int(np.argmax(phi))
+        dq = (q[k] - q[0]) / phi[k]
+        np.testing.assert_allclose(q - q[0], phi[:, None] * dq[None], atol=1e-5)
+        assert np.linalg.norm(dq) > 0.1  # rad per rad: the fingers move to open the pair
+
+
+def test_opened_ik_reaches_the_moved_contacts(env) -> None:
+    from mjx_chop.grip.ik import GripIK
+    from mjx_chop.grip.opening import hand_opening
+    from mjx_chop.grip.pose import solve_styles
+    from mjx_chop.grip.styles import parse_style
+
+    ik = GripIK(env.mj_model, env.info)
+    style = parse_style("standard")
+    closed = solve_styles(ik, [style])
+    sa = jax.tree.map(lambda a: a[None], ik.style_arrays(style))
+    x = jnp.asarray(ik.default_x(style), jnp.float32)[None]
+    _, residual = hand_opening(ik, x, sa, closed)
+    assert np.all(residual[0][np.asarray(style.contacts) > 0] < 1e-3)
+
+
+def test_staggered_starts_spread_the_phase(env, grip) -> None:
+    cfg = dataclasses.replace(TINY_PPO, num_envs=16, unroll_length=16, minibatch_size=32)
+    ts = jax.jit(make_train(env, cfg).init)(jax.random.key(0), grip)
+    t = np.asarray(ts.env_state.info["t"])
+    assert len(np.unique(t)) > 4 and t.max() < env.config.episode_steps

@@ -13,9 +13,10 @@ the PPO loss are Brax's (``brax.training.agents.ppo``); the policy is a Gaussian
 deviation is not learned but scheduled, σ linear from ``sigma_start`` to ``sigma_end`` over
 ``sigma_decay_steps`` env steps (paper §7: 0.1 → 0.01 over 5e7), as a masked parameter.
 
-Each epoch collects ``num_envs × unroll_length`` transitions (auto-reset on done), then makes
-``updates_per_epoch`` passes over them in minibatches of ``minibatch_size`` transitions, cut into
-contiguous segments of ``segment_length`` steps for the GAE (bootstrapped at segment ends).
+Each epoch collects ``num_envs × unroll_length`` transitions (auto-reset on done), computes GAE
+advantages and TD(λ) returns once with the pre-update value function (bootstrapped at the
+unroll's end), then makes ``updates_per_epoch`` passes over the shuffled transitions in
+minibatches of ``minibatch_size``.
 """
 from __future__ import annotations
 
@@ -46,7 +47,6 @@ class PPOConfig:
     unroll_length: int = 320  # steps per env per epoch: 32 × 320 ≈ 1e4 samples
     num_epochs: int = 500
     epochs_per_call: int = 10  # epochs per jitted call (progress granularity)
-    segment_length: int = 16  # GAE segment (steps)
     minibatch_size: int = 256  # transitions
     updates_per_epoch: int = 10  # passes over the epoch's samples
     hidden: tuple[int, ...] = (256, 256)
@@ -72,6 +72,8 @@ class PPOConfig:
     mean_clip: float | None = 4.0  # soft bound on the policy mean, m·x/(1+|x|): keeps it inside the
     # env's action clip (tracking: ±action_limit), where exploration still changes the action
     initial_mean_scale: float = 1e-4  # variance scale of the policy-mean layer's initial weights
+    policy_warmup_epochs: int = 0  # epochs with the policy's learning rate at 0 (value fit only)
+    stagger_starts: bool = True  # spread the envs' start phases over the episode (see make_train.stagger)
 
     @property
     def samples_per_epoch(self) -> int:
@@ -82,13 +84,11 @@ class PPOConfig:
         return self.samples_per_epoch * self.num_epochs
 
     def validate(self) -> None:
-        for name in ("num_envs", "unroll_length", "num_epochs", "epochs_per_call", "segment_length",
-                     "minibatch_size", "updates_per_epoch"):
+        for name in ("num_envs", "unroll_length", "num_epochs", "epochs_per_call", "minibatch_size",
+                     "updates_per_epoch"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
         for num, num_name, den, den_name in (
-            (self.unroll_length, "unroll_length", self.segment_length, "segment_length"),
-            (self.minibatch_size, "minibatch_size", self.segment_length, "segment_length"),
             (self.samples_per_epoch, "num_envs × unroll_length", self.minibatch_size, "minibatch_size"),
             (self.num_epochs, "num_epochs", self.epochs_per_call, "epochs_per_call"),
         ):
@@ -108,9 +108,9 @@ def cpu_budget(**changes: Any) -> PPOConfig:
     of 1e4 samples, not 96); σ 0.2 → 0.05 in action units (0.01 → 0.0025 rad of PD target
     before the env's low-pass filter; the held grips keep their sticks at 0.01 rad,
     experiments/results/grip_robustness.json)."""
-    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8, segment_length=16,
-                     minibatch_size=1024, updates_per_epoch=4, lr_policy=3e-4, lr_value=1e-3, sigma_start=0.2,
-                     sigma_end=0.05, sigma_decay_steps=256 * 32 * 96)
+    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8,
+                     minibatch_size=1024, updates_per_epoch=4, lr_policy=3e-5, lr_value=1e-3, sigma_start=0.3,
+                     sigma_end=0.1, sigma_decay_steps=256 * 32 * 96)
     return dataclasses.replace(base, **changes)
 
 
@@ -133,6 +133,11 @@ class TrainState:
     key: jax.Array
     env_steps: jax.Array
     epoch: jax.Array
+
+
+def _lead(mask: jax.Array, leaf: jax.Array) -> jax.Array:
+    """``mask`` (E,) reshaped to broadcast against ``leaf`` (E, ...)."""
+    return mask.reshape(mask.shape + (1,) * (leaf.ndim - mask.ndim))
 
 
 class EvalResult(NamedTuple):
@@ -182,9 +187,14 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         val = jax.tree.map(lambda _: "value", params.value)
         return ppo_losses.PPONetworkParams(policy=pol, value=val)
 
+    # Adam steps per epoch; the policy's learning rate is 0 for the first policy_warmup_epochs
+    # (the value function fits the returns of the initial policy before the advantages steer it).
+    steps_per_epoch = (c.num_envs * c.unroll_length // c.minibatch_size) * c.updates_per_epoch
+    policy_lr = optax.join_schedules([optax.constant_schedule(0.0), optax.constant_schedule(c.lr_policy)],
+                                     [c.policy_warmup_epochs * steps_per_epoch])
     optimizer = optax.chain(
         optax.clip_by_global_norm(c.max_grad_norm),
-        optax.multi_transform({"policy": optax.adam(c.lr_policy), "value": optax.adam(c.lr_value),
+        optax.multi_transform({"policy": optax.adam(policy_lr), "value": optax.adam(c.lr_value),
                                "fixed": optax.set_to_zero()}, labels),
     )
     v_reset = jax.vmap(env.reset, in_axes=(0, None, 0))
@@ -199,6 +209,27 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
             return jnp.full_like(leaf, sigma) if any("std_param" in str(p) for p in path) else leaf
         return params.replace(policy=jax.tree_util.tree_map_with_path(set_std, params.policy))
 
+    def stagger(states, first, grip: Grip, key: jax.Array):
+        """Spread the envs over the episode: env i takes k_i ~ U{0, …, T−1} zero-action steps
+        first. Without it every env starts at t = 0 together, so each epoch's samples covered one
+        narrow phase of the maneuvers (t ∈ [0, 32), then [32, 64), …) and every update fit that
+        phase alone."""
+        horizon = env.config.episode_steps
+        k = jax.random.randint(key, (c.num_envs,), 0, horizon)
+
+        def body(s, j):
+            nxt = v_step(s, jnp.zeros((c.num_envs, act_size)), grip)
+            reset = nxt.done > 0
+            nxt = jax.tree.map(lambda f, n: jnp.where(_lead(reset, n), f, n), _first_like(first, s), nxt)
+            keep = j < k
+            return jax.tree.map(lambda n, o: jnp.where(_lead(keep, n), n, o), nxt, s), None
+
+        return jax.lax.scan(body, states, jnp.arange(horizon))[0]
+
+    def _first_like(first, s):
+        """The start state of each env's own maneuver."""
+        return jax.tree.map(lambda a: a[s.info["maneuver"]], first)
+
     def init(key: jax.Array, grip: Grip) -> TrainState:
         k_pol, k_val, k_env, k_state = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(policy=network.policy_network.init(k_pol),
@@ -209,8 +240,11 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
         m = env.n_maneuvers
         first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m))
-        which = jax.random.randint(k_env, (c.num_envs,), 0, m)
+        k_which, k_phase = jax.random.split(k_env)
+        which = jax.random.randint(k_which, (c.num_envs,), 0, m)
         env_state = jax.tree.map(lambda a: a[which], first)
+        if c.stagger_starts:
+            env_state = stagger(env_state, first, grip, k_phase)
         return TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
                           env_state=env_state, first_states=first, key=k_state,
                           env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32))
@@ -243,17 +277,43 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         state, (data, info) = jax.lax.scan(one, ts.env_state, jax.random.split(key, c.unroll_length))
         return state, data, info  # data leaves: (T, num_envs, ...)
 
-    def loss_fn(params, normalizer, data, key):
-        return ppo_losses.compute_ppo_loss(
-            params, normalizer, data, key, network, entropy_cost=c.entropy_cost, discounting=c.discount,
-            reward_scaling=c.reward_scaling, gae_lambda=c.gae_lambda, clipping_epsilon=c.clip,
-            normalize_advantage=True, vf_coefficient=c.vf_coefficient,
-        )
+    def value_of(params, normalizer, obs):
+        return network.value_network.apply(normalizer, params.value, obs)
+
+    def targets(params, normalizer, data):
+        """GAE(λ) advantages and TD(λ) returns (T, E), computed once per epoch with the value
+        function before the update. (Brax's loss recomputes them in every minibatch with the
+        current value net, so the regression target follows the net; here that fed back until
+        the value loss grew from 4 to 1e10 within 12 epochs.)"""
+        values = value_of(params, normalizer, data.observation)
+        bootstrap = value_of(params, normalizer, data.next_observation[-1])
+        truncation = data.extras["state_extras"]["truncation"]
+        termination = (1.0 - data.discount) * (1.0 - truncation)
+        returns, advantages = ppo_losses.compute_gae(
+            truncation=truncation, termination=termination, rewards=data.reward * c.reward_scaling,
+            values=values, bootstrap_value=bootstrap, lambda_=c.gae_lambda, discount=c.discount)
+        return returns, advantages, 1.0 - truncation
+
+    def loss_fn(params, normalizer, mb):
+        logits = network.policy_network.apply(normalizer, params.policy, mb["observation"])
+        log_prob = dist.log_prob(logits, mb["raw_action"])
+        ratio = jnp.exp(log_prob - mb["log_prob"])
+        adv = mb["advantage"]
+        weight = mb["mask"]
+        n = jnp.maximum(jnp.sum(weight), 1.0)
+        mean = jnp.sum(adv * weight) / n
+        std = jnp.sqrt(jnp.sum(weight * (adv - mean) ** 2) / n)
+        adv = (adv - mean) / (std + 1e-8)
+        surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.clip, 1 + c.clip) * adv)
+        policy_loss = -jnp.sum(surrogate * weight) / n
+        value = value_of(params, normalizer, mb["observation"])
+        v_loss = 0.5 * c.vf_coefficient * jnp.sum(weight * (mb["return"] - value) ** 2) / n
+        kl = jnp.sum(weight * (mb["log_prob"] - log_prob)) / n
+        return policy_loss + v_loss, {"policy_loss": policy_loss, "v_loss": v_loss, "kl_mean": kl}
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
-    n_seg = c.unroll_length // c.segment_length
-    seg_per_mb = c.minibatch_size // c.segment_length
-    n_mb = (c.num_envs * n_seg) // seg_per_mb
+    n_samples = c.num_envs * c.unroll_length
+    n_mb = n_samples // c.minibatch_size
 
     def epoch(ts: TrainState, grip: Grip):
         key, k_unroll, k_sgd = jax.random.split(ts.key, 3)
@@ -262,27 +322,25 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         normalizer = ts.normalizer
         if c.normalize_observations:
             normalizer = running_statistics.update(normalizer, data.observation, std_min_value=c.obs_std_min)
-        # (T, E, ...) → segments (E·n_seg, segment_length, ...)
-        def to_segments(a):
-            a = jnp.swapaxes(a, 0, 1)  # (E, T, ...)
-            return a.reshape((c.num_envs * n_seg, c.segment_length) + a.shape[2:])
-        segments = jax.tree.map(to_segments, data)
+        returns, advantages, mask = targets(params, normalizer, data)
+        # Truncated steps carry no target (their successor is not observed): masked out.
+        flat = {"observation": data.observation, "raw_action": data.extras["policy_extras"]["raw_action"],
+                "log_prob": data.extras["policy_extras"]["log_prob"], "advantage": advantages, "return": returns,
+                "mask": mask}
+        flat = jax.tree.map(lambda a: a.reshape((n_samples,) + a.shape[2:]), flat)
 
         def sgd_pass(carry, k):
             params, opt_state = carry
-            k_perm, k_loss = jax.random.split(k)
-            perm = jax.random.permutation(k_perm, c.num_envs * n_seg)
-            shuffled = jax.tree.map(lambda a: a[perm].reshape((n_mb, seg_per_mb) + a.shape[1:]), segments)
+            perm = jax.random.permutation(k, n_samples)
+            shuffled = jax.tree.map(lambda a: a[perm].reshape((n_mb, c.minibatch_size) + a.shape[1:]), flat)
 
-            def minibatch(carry, xs):
+            def minibatch(carry, mb):
                 params, opt_state = carry
-                mb, kk = xs
-                (_, metrics), grads = grad_fn(params, normalizer, mb, kk)
+                (_, metrics), grads = grad_fn(params, normalizer, mb)
                 updates, opt_state = optimizer.update(grads, opt_state, params)
                 return (optax.apply_updates(params, updates), opt_state), metrics
 
-            (params, opt_state), metrics = jax.lax.scan(minibatch, (params, opt_state),
-                                                        (shuffled, jax.random.split(k_loss, n_mb)))
+            (params, opt_state), metrics = jax.lax.scan(minibatch, (params, opt_state), shuffled)
             return (params, opt_state), metrics
 
         (params, opt_state), loss_metrics = jax.lax.scan(sgd_pass, (params, ts.opt_state),

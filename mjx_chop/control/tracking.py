@@ -119,7 +119,8 @@ class Grip:
     """A candidate grip as data. M maneuvers, F fingers.
 
     ``init_qpos`` (M, nq): settled start state of each maneuver; ``ctrl_base`` (M, nu): PD
-    targets q* (rad); ``q_hand_ref`` (M, n_hand): q̃_hand, the settled grip pose (rad);
+    targets q* (rad); ``q_hand_ref`` (M, T+pad, n_hand): q̃_hand(t) (rad), the settled grip pose
+    moved by φ(t)·dq/dφ (the grip IK's opening motion, ``grip/opening.py``; 0 → a static hand);
     ``ref_stick_pos`` (M, T+pad, 2, 3) m / ``ref_stick_quat`` (M, T+pad, 2, 4): the maneuver
     applied to the settled pair (palm frame); ``valid`` (M,): 0 where the sticks fell out while
     the grip settled (such a start ends at once with reward 0);
@@ -188,7 +189,7 @@ class TrackingEnv:
         m, f, n = self.n_maneuvers, self.n_fingers, self.n_ref
         z = jnp.zeros
         return Grip(init_qpos=z((m, self.mj_model.nq)), ctrl_base=z((m, self.mj_model.nu)),
-                    q_hand_ref=z((m, len(self.info.hand_joints))), ref_stick_pos=z((m, n, 2, 3)),
+                    q_hand_ref=z((m, n, len(self.info.hand_joints))), ref_stick_pos=z((m, n, 2, 3)),
                     ref_stick_quat=z((m, n, 2, 4)), valid=z((m,)), contact_local=z((f, 3)),
                     contact_stick=z((f,), jnp.int32), contact_mask=z((f,)))
 
@@ -223,7 +224,7 @@ class TrackingEnv:
         pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
         rot_err = axis_angle(quat, ref_quat)
         d = self.contact_distances(p, grip)
-        errors = {"hand": jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref[maneuver]),
+        errors = {"hand": jnp.linalg.norm(p.qpos[self.base.hand_qadr] - grip.q_hand_ref[maneuver, t]),
                   "chop_pos": jnp.sum(pos_err), "chop_rot": jnp.sum(rot_err), "contact": jnp.sum(d)}
         terms = {f"reward/{k}": -c.reward_scales[k] * e for k, e in errors.items()}
         lost = (jnp.any(pos_err > c.lost_grip_distance) | jnp.any(rot_err > c.lost_grip_angle)
@@ -236,7 +237,7 @@ class TrackingEnv:
     def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array) -> jax.Array:
         c = self.config
         q = p.qpos[self.base.joint_qadr]
-        q_ref = jnp.concatenate([self.arm_q[maneuver], grip.q_hand_ref[maneuver]])
+        q_ref = jnp.concatenate([self.arm_q[maneuver], grip.q_hand_ref[maneuver, t]])
         parts = [q - q_ref, p.qvel[self.base.joint_dofadr] * 0.1]
         for s in STICK_NAMES:
             for k in ("pos", "quat", "linvel", "angvel"):
@@ -247,6 +248,8 @@ class TrackingEnv:
         future = t + c.lookahead_stride * (1 + jnp.arange(c.lookahead_frames))
         fp, fq = self._reference(grip, maneuver, future)
         parts += [fp.reshape(-1), fq.reshape(-1)]
+        # planned hand frames, as the way still to go from the current hand pose (rad)
+        parts.append((grip.q_hand_ref[maneuver, future] - p.qpos[self.base.hand_qadr]).reshape(-1))
         parts.append(jnp.reshape(t / c.episode_steps, (1,)))
         parts.append(jax.nn.one_hot(maneuver, self.n_maneuvers))
         return jnp.concatenate(parts).astype(jnp.float32)
@@ -338,14 +341,17 @@ class BraxTrackingEnv(BraxEnv):
 
 
 # ---------------------------------------------------------------------------------- grips
-def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: np.ndarray) -> Grip:
+def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: np.ndarray,
+              hand_opening: np.ndarray | None = None) -> Grip:
     """Host-side: turn an IK solution into a ``Grip``. For each maneuver the arm is set to its
     static pose, the hand to ``q_hand`` (PD targets: plus the fingertip press), the sticks to the
     grip layout; with ``settle_grip`` the grip is then settled in native MuJoCo the way the
     scene keyframe is (weld, soft release). The maneuver's reference is the open-close motion
     applied to the pair as it sits in the settled hand; q̃_hand is the settled hand pose.
 
-    ``contact_points_palm`` (F, 3): the IK's target contact points p_i(x) in the palm frame.
+    ``contact_points_palm`` (F, 3): the IK's target contact points p_i(x) in the palm frame;
+    ``hand_opening`` (n_hand,): dq/dφ (rad/rad) of the grip IK (``grip.opening.hand_opening``),
+    so q̃_hand(t) = settled pose + φ(t)·dq/dφ; None → a static hand reference.
     """
     from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat
     from mjx_chop.grip.maneuvers import opening_angles, pair_trajectory
@@ -376,7 +382,9 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         p, q = pair_trajectory(kin, pos[1], quat[1], phi)
         init.append(qpos)
         ctrl_base.append(ctrl)
-        q_ref.append(qpos[np.asarray(env.base.hand_qadr)])
+        q_settled = qpos[np.asarray(env.base.hand_qadr)]
+        opening = np.zeros_like(q_settled) if hand_opening is None else np.asarray(hand_opening)
+        q_ref.append(q_settled[None] + phi[:, None] * opening[None])
         ref_pos.append(np.asarray(p))
         ref_quat.append(np.asarray(q))
         valid.append(float(ok))

@@ -178,25 +178,34 @@ class GripIK:
         return x
 
     # --------------------------------------------------------------- pure functions
-    def contact_points(self, x: jax.Array, theta: jax.Array, sa: StyleArrays) -> jax.Array:
-        """(N, 3) target contact points p_i(x, θ) on the stick surfaces, palm frame."""
-        rear = jnp.asarray(self.layout.rear)[sa.stick]
-        axis = jnp.asarray(self.layout.axis)[sa.stick]
+    def stick_arrays(self) -> tuple[jax.Array, jax.Array]:
+        """(rear ends (2, 3) m, unit axes (2, 3)) of the grip layout, palm frame."""
+        return jnp.asarray(self.layout.rear, jnp.float32), jnp.asarray(self.layout.axis, jnp.float32)
+
+    def contact_points(self, x: jax.Array, theta: jax.Array, sa: StyleArrays,
+                       sticks: tuple[jax.Array, jax.Array] | None = None) -> jax.Array:
+        """(N, 3) target contact points p_i(x, θ) on the stick surfaces, palm frame. ``sticks``:
+        (rear, axis) of another stick pose than the layout's (an opened pair)."""
+        rear_all, axis_all = self.stick_arrays() if sticks is None else sticks
+        rear = rear_all[sa.stick]
+        axis = axis_all[sa.stick]
         e1 = jnp.asarray(self.normals)[jnp.arange(len(self.fingers)), sa.stick]
+        e1 = e1 - jnp.sum(e1 * axis, axis=-1, keepdims=True) * axis  # ⟂ to a moved axis too
+        e1 = e1 / jnp.linalg.norm(e1, axis=-1, keepdims=True)
         e2 = jnp.cross(axis, e1)
         n = jnp.cos(theta)[:, None] * e1 + jnp.sin(theta)[:, None] * e2
         return rear + x[:, None] * axis + self.layout.radius * n
 
-    def _terms(self, q: jax.Array, x: jax.Array, theta: jax.Array, sa: StyleArrays):
+    def _terms(self, q: jax.Array, x: jax.Array, theta: jax.Array, sa: StyleArrays, sticks=None):
         a, b = self.kin.capsule_segments(q)
         r = jnp.asarray(self.kin.cap_radius)
-        s_rear = jnp.asarray(self.layout.rear)
-        s_tip = s_rear + self.layout.length * jnp.asarray(self.layout.axis)
+        s_rear, s_axis = self.stick_arrays() if sticks is None else sticks
+        s_tip = s_rear + self.layout.length * s_axis
         # clearance of every hand capsule to each stick: (ncap, 2)
         clear = jax.vmap(lambda s0, s1: capsule_distance(a, b, r, s0[None], s1[None], self.layout.radius),
                          out_axes=1)(s_rear, s_tip)
         tip = jnp.asarray(self.tip_index)
-        p = self.contact_points(x, theta, sa)
+        p = self.contact_points(x, theta, sa, sticks)
         c = closest_on_segment(p, a[tip], b[tip])
         v = p - c
         f = c + r[tip][:, None] * v / (jnp.linalg.norm(v, axis=-1, keepdims=True) + 1e-9)
@@ -204,8 +213,8 @@ class GripIK:
         own = jnp.take_along_axis(clear[tip], sa.stick[:, None], axis=1)[:, 0]
         return clear, residual, own
 
-    def loss(self, q: jax.Array, theta: jax.Array, x: jax.Array, sa: StyleArrays) -> jax.Array:
-        clear, residual, _ = self._terms(q, x, theta, sa)
+    def loss(self, q: jax.Array, theta: jax.Array, x: jax.Array, sa: StyleArrays, sticks=None) -> jax.Array:
+        clear, residual, _ = self._terms(q, x, theta, sa, sticks)
         tip = jnp.asarray(self.tip_index)
         z0 = jnp.full(clear.shape, IK_Z0)
         free_tip = (1.0 - sa.mask)[:, None] * jnp.ones((1, 2))
@@ -224,20 +233,28 @@ class GripIK:
         z = np.clip((2 * q - lo - hi) / (hi - lo), -0.999, 0.999)
         return np.arctanh(z)
 
-    def solve(self, x: jax.Array, sa: StyleArrays) -> IKResult:
-        """IK for one candidate x (N,). Pure and jittable; vmap over x (and over styles)."""
+    def solve(self, x: jax.Array, sa: StyleArrays, sticks: tuple[jax.Array, jax.Array] | None = None,
+              q0: jax.Array | None = None, theta0: jax.Array | None = None) -> IKResult:
+        """IK for one candidate x (N,). Pure and jittable; vmap over x (and over styles).
+        ``sticks``: (rear (2, 3), axis (2, 3)) for a stick pose other than the layout's;
+        ``q0`` / ``theta0``: start (default: the T-pose, θ = 0)."""
         x = x.astype(jnp.float32)
 
         n = len(self.fingers)
 
         def objective(v):
-            return self.loss(self._q_of_u(v[:-n]), v[-n:], x, sa)
+            return self.loss(self._q_of_u(v[:-n]), v[-n:], x, sa, sticks)
 
         # Capping the zoom line search bounds the work per iteration; under vmap every lane
         # waits for the slowest one, so an uncapped search makes batches slow.
         opt = optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=self.linesearch_steps))
         value_and_grad = optax.value_and_grad_from_state(objective)
-        u0 = jnp.concatenate([jnp.asarray(self._u_of_q(self.q_tpose), jnp.float32), jnp.zeros(n)])
+        if q0 is None:
+            u_q = jnp.asarray(self._u_of_q(self.q_tpose), jnp.float32)
+        else:
+            lo, hi = jnp.asarray(self.kin.lower), jnp.asarray(self.kin.upper)
+            u_q = jnp.arctanh(jnp.clip((2 * q0 - lo - hi) / (hi - lo), -0.999, 0.999)).astype(jnp.float32)
+        u0 = jnp.concatenate([u_q, jnp.zeros(n) if theta0 is None else theta0.astype(jnp.float32)])
 
         def step(carry, _):
             u, state = carry
@@ -247,18 +264,25 @@ class GripIK:
 
         (u, _), _ = jax.lax.scan(step, (u0, opt.init(u0)), None, length=self.iterations)
         q, theta = self._q_of_u(u[:-n]), u[-n:]
-        clear, residual, own = self._terms(q, x, theta, sa)
+        clear, residual, own = self._terms(q, x, theta, sa, sticks)
         tip = jnp.asarray(self.tip_index)
         return IKResult(
             q=q,
             residual=residual,
             penetration=jnp.maximum(-own, 0.0) * sa.mask,
             clearance=jnp.min(clear[tip], axis=1),
-            loss=self.loss(q, theta, x, sa),
+            loss=self.loss(q, theta, x, sa, sticks),
             theta=theta * sa.mask,
         )
 
     @functools.cached_property
     def solve_batch(self):
         """jit(vmap(solve)) over (x (B, N), StyleArrays with (B, N) leaves): one compile per hand."""
+        return jax.jit(jax.vmap(self.solve))
+
+    @functools.cached_property
+    def solve_opened_batch(self):
+        """jit(vmap(solve)) over (x, StyleArrays, sticks, q0, theta0), all batched: the grip's IK
+        with the sticks moved (the opened pair of the maneuvers), warm-started at the closed
+        solution. One compile per hand."""
         return jax.jit(jax.vmap(self.solve))

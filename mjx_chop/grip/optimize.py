@@ -26,6 +26,7 @@ from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, st
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.bo import BayesOpt, BOConfig
 from mjx_chop.grip.ik import REACHED, GripIK
+from mjx_chop.grip.opening import hand_opening
 from mjx_chop.grip.pose import pose_record
 from mjx_chop.grip.styles import Style, parse_style
 
@@ -101,11 +102,12 @@ class GripPipeline:
         """IK for a batch of candidates xs (q, N) → stacked Grip and the IK result (numpy)."""
         sa = jax.tree.map(lambda a: jnp.stack([a] * len(xs)), self.ik.style_arrays(style))
         result = self.ik.solve_batch(jnp.asarray(xs, jnp.float32), sa)
+        opening, _ = hand_opening(self.ik, jnp.asarray(xs, jnp.float32), sa, result)
         grips = []
         for i in range(len(xs)):
             sai = jax.tree.map(lambda a: a[i], sa)
             pts = np.asarray(self.ik.contact_points(jnp.asarray(xs[i], jnp.float32), result.theta[i], sai))
-            grips.append(make_grip(self.env, style, np.asarray(result.q[i]), pts))
+            grips.append(make_grip(self.env, style, np.asarray(result.q[i]), pts, opening[i]))
         return stack_grips(grips), jax.tree.map(np.asarray, result)
 
     def train_and_score(self, keys: jax.Array, grip: Any, progress: Callable[[int, dict, float], None] | None = None):

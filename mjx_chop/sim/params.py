@@ -95,7 +95,9 @@ def validate(params: PhysicsParams, impl: str | None = None, model: mujoco.MjMod
     concrete values only)."""
 
     def fail(name: str, value: Any, allowed: str) -> None:
-        raise ConfigError(f"{name}={np.asarray(value).tolist()!r} is out of range; allowed: {allowed}")
+        v = np.asarray(value)
+        text = f"{float(v):.6g}" if v.ndim == 0 else repr(v.tolist())
+        raise ConfigError(f"{name}={text} is out of range; allowed: {allowed}")
 
     def check(name: str, ok: np.ndarray, values: np.ndarray, allowed: str) -> None:
         if not np.all(ok):
