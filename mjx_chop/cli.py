@@ -549,8 +549,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _quiet_mjx_import() -> None:
+    """mujoco-mjx prints "Failed to import warp" on every import without warp-lang (all CPU
+    machines); the CLI imports it once here with that line swallowed. ``--impl warp`` still
+    reports a missing warp as an error."""
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        import mujoco.mjx  # noqa: F401
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    _quiet_mjx_import()
     try:
         return int(args.fn(args) or 0)
     except ConfigError as e:
