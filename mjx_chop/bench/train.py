@@ -110,7 +110,14 @@ def run(impls: str = "c", out: str | None = None, command: str = "") -> dict:
                 top = {"impl": impl, "num_envs": n, "trainer_samples_per_s": rate,
                        "raw_env_steps_per_s_same_batch": raw.get(n), "best_raw_env_steps_per_s": best,
                        "best_raw_num_envs": max(raw, key=raw.get), "trainer_over_best_raw": rate / best}
-    result = {**top, "rows": rows, "device": jax.devices()[0].device_kind,
+    # For context, the scene bench-sim times (full standard scene, keyframe grip, no noslip,
+    # uniform actions): the tracking scene's noslip and contact load make its steps dearer.
+    from mjx_chop.bench.sim import backend_rate
+    from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
+
+    sim_row = backend_rate(ChopsticksEnv(EnvConfig(impl="c")), base.num_envs, base.unroll_length)
+    print(f"c: bench-sim scene batch {base.num_envs}: {sim_row['env_steps_per_s']:,.0f} env steps/s", flush=True)
+    result = {**top, "rows": rows, "bench_sim_scene": sim_row, "device": jax.devices()[0].device_kind,
               "provenance": provenance(command, {"ppo": dataclasses.asdict(base)})}
     if out:
         write_json(result, out)
