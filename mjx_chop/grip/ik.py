@@ -190,8 +190,10 @@ class GripIK:
         rear = rear_all[sa.stick]
         axis = axis_all[sa.stick]
         e1 = jnp.asarray(self.normals)[jnp.arange(len(self.fingers)), sa.stick]
-        e1 = e1 - jnp.sum(e1 * axis, axis=-1, keepdims=True) * axis  # ⟂ to a moved axis too
-        e1 = e1 / jnp.linalg.norm(e1, axis=-1, keepdims=True)
+        if sticks is not None:  # keep e1 ⟂ to a moved axis (the layout's normals already are; leaving
+            # them untouched keeps the closed IK bit-identical: the passive holds flip with float noise)
+            e1 = e1 - jnp.sum(e1 * axis, axis=-1, keepdims=True) * axis
+            e1 = e1 / jnp.linalg.norm(e1, axis=-1, keepdims=True)
         e2 = jnp.cross(axis, e1)
         n = jnp.cos(theta)[:, None] * e1 + jnp.sin(theta)[:, None] * e2
         return rear + x[:, None] * axis + self.layout.radius * n
