@@ -47,7 +47,7 @@ def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
             return ""
 
     return {
-        "git_commit": git("rev-parse", "HEAD"),
+        "commit": git("rev-parse", "HEAD"),
         "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
         "command": command or " ".join(sys.argv),
         "config": config,

@@ -67,7 +67,7 @@ def make_probe(env: TrackingEnv, grip: Any, num_envs: int, seconds: float):
     v_step = jax.vmap(env.step, in_axes=(0, 0, None))
 
     def sticks(state):
-        return jax.vmap(env._sticks)(state.pipeline_state)
+        return jax.vmap(env.sticks)(state.pipeline_state)
 
     @jax.jit
     def probe(sigma, key):

@@ -194,7 +194,8 @@ class TrackingEnv:
                     contact_stick=z((f,), jnp.int32), contact_mask=z((f,)))
 
     # ------------------------------------------------------------------ pure pieces
-    def _sticks(self, p) -> tuple[jax.Array, jax.Array]:
+    def sticks(self, p) -> tuple[jax.Array, jax.Array]:
+        """Both sticks' centres (2, 3) m and quaternions (2, 4) in the palm frame."""
         pos = jnp.stack([self.base.sensor(p, f"{s}_pos") for s in STICK_NAMES], axis=-2)
         quat = jnp.stack([self.base.sensor(p, f"{s}_quat") for s in STICK_NAMES], axis=-2)
         return pos, quat
@@ -205,7 +206,7 @@ class TrackingEnv:
         q_hand = p.qpos[self.base.hand_qadr]
         a, b = self.kin.capsule_segments(q_hand)
         tip = jnp.asarray(self.tip_capsules)
-        pos, quat = self._sticks(p)
+        pos, quat = self.sticks(p)
         sp, sq = pos[grip.contact_stick], quat[grip.contact_stick]
         target = sp + quat_rotate(sq, grip.contact_local)
         c = closest_on_segment(target, a[tip], b[tip])
@@ -219,7 +220,7 @@ class TrackingEnv:
     def _terms(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array) -> dict[str, jax.Array]:
         """Errors, scaled reward terms (``reward/<k>`` = −scale_k · error_k), lost flag."""
         c = self.config
-        pos, quat = self._sticks(p)
+        pos, quat = self.sticks(p)
         ref_pos, ref_quat = self._reference(grip, maneuver, t)
         pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
         rot_err = axis_angle(quat, ref_quat)

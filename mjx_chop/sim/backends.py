@@ -28,6 +28,9 @@ from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.sim.params import PARAM_NAMES, PhysicsParams, apply_to_mjx, default_params, write_to_batch
 
 IMPLS = ("jax", "warp", "c")
+# Dimensions of one env's value of each PhysicsParams field (the rest are batch axes).
+_PARAM_NDIM = {"pair_friction": 2, "pair_solref": 2, "pair_solimp": 2, "impratio": 0, "noslip_iterations": 0,
+               "kp": 1, "kv": 1, "body_mass": 1}
 
 
 @struct.dataclass
@@ -184,13 +187,8 @@ class NativeBackend(Backend):
     def _param_dict(self, leaves, n: int) -> dict | None:
         if not leaves:
             return None
-        return {name: np.asarray(v).reshape((n,) + np.shape(v)[len(np.shape(v)) - self._param_ndim[name]:])
+        return {name: np.asarray(v).reshape((n,) + np.shape(v)[len(np.shape(v)) - _PARAM_NDIM[name]:])
                 for name, v in zip(PARAM_NAMES, leaves)}
-
-    @property
-    def _param_ndim(self) -> dict[str, int]:
-        return {"pair_friction": 2, "pair_solref": 2, "pair_solimp": 2, "impratio": 0, "noslip_iterations": 0,
-                "kp": 1, "kv": 1, "body_mass": 1}
 
     def _host_step(self, qpos, qvel, act, time, ctrl, warm, *param_leaves):
         m = self.model
