@@ -180,7 +180,7 @@ class _PointEnv:
     class config:  # noqa: N801 - mimics TrackingConfig's fields the trainer reads
         episode_steps = 20
 
-    def reset(self, key, grip, maneuver):
+    def reset(self, key, grip, maneuver, params=None):
         from brax.envs.base import State
 
         x = jnp.asarray(-0.5)
@@ -190,7 +190,7 @@ class _PointEnv:
                      metrics={k: zero for k in ("lost", "r_hand", "r_chop", "r_contact", "unstable")},
                      info={"t": jnp.zeros((), jnp.int32), "maneuver": jnp.zeros((), jnp.int32), "truncation": zero})
 
-    def step(self, state, action, grip):
+    def step(self, state, action, grip, params=None):
         x = state.pipeline_state[0] + 0.1 * jnp.clip(action[0], -1, 1)
         t = state.info["t"] + 1
         reward = jnp.exp(-jnp.abs(x - grip))

@@ -33,6 +33,7 @@ from brax.training.agents.ppo import losses as ppo_losses, networks as ppo_netwo
 
 from mjx_chop.control.tracking import Grip, TrackingEnv
 from mjx_chop.errors import ConfigError, unknown
+from mjx_chop.sim.params import DomainRandomization, PhysicsParams, default_params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,6 +130,7 @@ class TrainState:
     opt_state: Any
     normalizer: running_statistics.RunningStatisticsState
     env_state: Any  # batched brax State (num_envs,)
+    env_physics: Any  # per-env PhysicsParams (num_envs, ...) under domain randomization, else None
     first_states: Any  # the M maneuvers' start states (for auto-reset)
     key: jax.Array
     env_steps: jax.Array
@@ -162,9 +164,16 @@ class Trainer(NamedTuple):
     policy_mean: Callable
 
 
-def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
+def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomization | None = None) -> Trainer:
+    """The trainer's pure functions. Every one takes an optional ``physics`` (``PhysicsParams``
+    without batch axes: the group's physics, shared by its envs; None → the model's own), so a
+    sweep vmaps them over groups of settings. With ``randomize`` each episode draws its env's
+    physics from ``randomize.sample(key, physics)`` (domain randomization during training; the
+    deterministic evaluation always runs on ``physics`` itself)."""
     config.validate()
     c = config
+    if randomize is not None:
+        randomize.validate()
     obs_size, act_size = env.observation_size, env.action_size
     def normalize(x, stats):
         if not c.normalize_observations:
@@ -197,8 +206,20 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         optax.multi_transform({"policy": optax.adam(policy_lr), "value": optax.adam(c.lr_value),
                                "fixed": optax.set_to_zero()}, labels),
     )
-    v_reset = jax.vmap(env.reset, in_axes=(0, None, 0))
-    v_step = jax.vmap(env.step, in_axes=(0, 0, None))
+    v_reset = jax.vmap(env.reset, in_axes=(0, None, 0, None))
+    nominal = default_params(env.mj_model) if randomize is not None else None
+
+    def v_step(states, actions, grip: Grip, physics: PhysicsParams | None, env_physics: PhysicsParams | None = None):
+        if env_physics is not None:
+            return jax.vmap(env.step, in_axes=(0, 0, None, 0))(states, actions, grip, env_physics)
+        return jax.vmap(env.step, in_axes=(0, 0, None, None))(states, actions, grip, physics)
+
+    def draw_physics(key: jax.Array, physics: PhysicsParams | None) -> PhysicsParams | None:
+        """Per-env physics (num_envs, ...) for the next episodes, or None without randomization."""
+        if randomize is None:
+            return None
+        base = nominal if physics is None else physics
+        return jax.vmap(randomize.sample, in_axes=(0, None))(jax.random.split(key, c.num_envs), base)
 
     def sigma_at(steps: jax.Array) -> jax.Array:
         frac = jnp.clip(steps / c.sigma_decay_steps, 0.0, 1.0)
@@ -209,7 +230,7 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
             return jnp.full_like(leaf, sigma) if any("std_param" in str(p) for p in path) else leaf
         return params.replace(policy=jax.tree_util.tree_map_with_path(set_std, params.policy))
 
-    def stagger(states, first, grip: Grip, key: jax.Array):
+    def stagger(states, first, grip: Grip, key: jax.Array, physics, env_physics):
         """Spread the envs over the episode: env i takes k_i ~ U{0, …, T−1} zero-action steps
         first. Without it every env starts at t = 0 together, so each epoch's samples covered one
         narrow phase of the maneuvers (t ∈ [0, 32), then [32, 64), …) and every update fit that
@@ -218,7 +239,7 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         k = jax.random.randint(key, (c.num_envs,), 0, horizon)
 
         def body(s, j):
-            nxt = v_step(s, jnp.zeros((c.num_envs, act_size)), grip)
+            nxt = v_step(s, jnp.zeros((c.num_envs, act_size)), grip, physics, env_physics)
             reset = nxt.done > 0
             nxt = jax.tree.map(lambda f, n: jnp.where(_lead(reset, n), f, n), _first_like(first, s), nxt)
             keep = j < k
@@ -230,7 +251,7 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         """The start state of each env's own maneuver."""
         return jax.tree.map(lambda a: a[s.info["maneuver"]], first)
 
-    def init(key: jax.Array, grip: Grip) -> TrainState:
+    def init(key: jax.Array, grip: Grip, physics: PhysicsParams | None = None) -> TrainState:
         k_pol, k_val, k_env, k_state = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(policy=network.policy_network.init(k_pol),
                                              value=network.value_network.init(k_val))
@@ -239,24 +260,25 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         params = jax.tree.map(lambda a: jax.lax.convert_element_type(a, jnp.float32), params)
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
         m = env.n_maneuvers
-        first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m))
-        k_which, k_phase = jax.random.split(k_env)
+        first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m), physics)
+        k_which, k_phase, k_physics = jax.random.split(k_env, 3)
+        env_physics = draw_physics(k_physics, physics)
         which = jax.random.randint(k_which, (c.num_envs,), 0, m)
         env_state = jax.tree.map(lambda a: a[which], first)
         if c.stagger_starts:
-            env_state = stagger(env_state, first, grip, k_phase)
+            env_state = stagger(env_state, first, grip, k_phase, physics, env_physics)
         return TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
-                          env_state=env_state, first_states=first, key=k_state,
+                          env_state=env_state, env_physics=env_physics, first_states=first, key=k_state,
                           env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32))
 
-    def unroll(ts: TrainState, grip: Grip, params, key: jax.Array):
+    def unroll(ts: TrainState, grip: Grip, params, key: jax.Array, physics):
         def one(carry, k):
-            state = carry
-            k_act, k_reset = jax.random.split(k)
+            state, env_physics = carry
+            k_act, k_reset, k_physics = jax.random.split(k, 3)
             logits = network.policy_network.apply(ts.normalizer, params.policy, state.obs)
             raw = dist.sample_no_postprocessing(logits, k_act)
             log_prob = dist.log_prob(logits, raw)
-            nxt = v_step(state, raw, grip)
+            nxt = v_step(state, raw, grip, physics, env_physics)
             transition = brax_types.Transition(
                 observation=state.obs, action=raw, reward=nxt.reward, discount=1.0 - nxt.done,
                 next_observation=nxt.obs,
@@ -266,16 +288,19 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
             which = jax.random.randint(k_reset, (c.num_envs,), 0, env.n_maneuvers)
             fresh = jax.tree.map(lambda a: a[which], ts.first_states)
             done = nxt.done > 0
-            state = jax.tree.map(lambda f, n: jnp.where(done.reshape(done.shape + (1,) * (n.ndim - 1)), f, n),
-                                 fresh, nxt)
+            state = jax.tree.map(lambda f, n: jnp.where(_lead(done, n), f, n), fresh, nxt)
+            if randomize is not None:  # a new episode draws new physics
+                env_physics = jax.tree.map(lambda f, o: jnp.where(_lead(done, o), f, o),
+                                           draw_physics(k_physics, physics), env_physics)
             info = {"reward": nxt.reward, "done": nxt.done, "lost": nxt.metrics["lost"],
                     "r_hand": nxt.metrics["r_hand"], "r_chop": nxt.metrics["r_chop"],
                     "r_contact": nxt.metrics["r_contact"], "unstable": nxt.metrics["unstable"]}
             info |= {k: v for k, v in nxt.metrics.items() if k.startswith("reward/")}
-            return state, (transition, info)
+            return (state, env_physics), (transition, info)
 
-        state, (data, info) = jax.lax.scan(one, ts.env_state, jax.random.split(key, c.unroll_length))
-        return state, data, info  # data leaves: (T, num_envs, ...)
+        (state, env_physics), (data, info) = jax.lax.scan(one, (ts.env_state, ts.env_physics),
+                                                          jax.random.split(key, c.unroll_length))
+        return state, env_physics, data, info  # data leaves: (T, num_envs, ...)
 
     def value_of(params, normalizer, obs):
         return network.value_network.apply(normalizer, params.value, obs)
@@ -315,10 +340,10 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
     n_samples = c.num_envs * c.unroll_length
     n_mb = n_samples // c.minibatch_size
 
-    def epoch(ts: TrainState, grip: Grip):
+    def epoch(ts: TrainState, grip: Grip, physics: PhysicsParams | None = None):
         key, k_unroll, k_sgd = jax.random.split(ts.key, 3)
         params = with_sigma(ts.params, sigma_at(ts.env_steps))
-        env_state, data, info = unroll(ts, grip, params, k_unroll)
+        env_state, env_physics, data, info = unroll(ts, grip, params, k_unroll, physics)
         normalizer = ts.normalizer
         if c.normalize_observations:
             normalizer = running_statistics.update(normalizer, data.observation, std_min_value=c.obs_std_min)
@@ -351,29 +376,29 @@ def make_train(env: TrackingEnv, config: PPOConfig) -> Trainer:
         metrics |= {"sigma": sigma_at(ts.env_steps), "env_steps": steps,
                     "episodes": jnp.sum(info["done"])}
         ts = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
-                        key=key, env_steps=steps, epoch=ts.epoch + 1)
+                        env_physics=env_physics, key=key, env_steps=steps, epoch=ts.epoch + 1)
         return ts, metrics
 
-    def run_epochs(ts: TrainState, grip: Grip):
-        return jax.lax.scan(lambda s, _: epoch(s, grip), ts, None, length=c.epochs_per_call)
+    def run_epochs(ts: TrainState, grip: Grip, physics: PhysicsParams | None = None):
+        return jax.lax.scan(lambda s, _: epoch(s, grip, physics), ts, None, length=c.epochs_per_call)
 
-    def train(key: jax.Array, grip: Grip):
-        ts = init(key, grip)
-        ts, metrics = jax.lax.scan(lambda s, _: epoch(s, grip), ts, None, length=c.num_epochs)
+    def train(key: jax.Array, grip: Grip, physics: PhysicsParams | None = None):
+        ts = init(key, grip, physics)
+        ts, metrics = jax.lax.scan(lambda s, _: epoch(s, grip, physics), ts, None, length=c.num_epochs)
         return (ts.normalizer, ts.params), metrics
 
     def policy_mean(normalizer, params, obs):
         mean, _ = network.policy_network.apply(normalizer, params.policy, obs)
         return mean
 
-    def evaluate(normalizer, params, grip: Grip) -> EvalResult:
+    def evaluate(normalizer, params, grip: Grip, physics: PhysicsParams | None = None) -> EvalResult:
         m = env.n_maneuvers
-        start = v_reset(jax.random.split(jax.random.key(0), m), grip, jnp.arange(m))
+        start = v_reset(jax.random.split(jax.random.key(0), m), grip, jnp.arange(m), physics)
 
         def one(carry, _):
             state, alive, total = carry
             action = policy_mean(normalizer, params, state.obs)
-            nxt = v_step(state, action, grip)
+            nxt = v_step(state, action, grip, physics)
             reward = nxt.reward * alive
             terms = {k: nxt.metrics[k] * alive for k in ("r_hand", "r_chop", "r_contact")}
             alive_next = alive * (1.0 - nxt.done * (1.0 - nxt.info["truncation"]))

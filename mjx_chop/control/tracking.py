@@ -235,7 +235,8 @@ class TrackingEnv:
                 "stick_rot_error": errors["chop_rot"], "contact_distance": errors["contact"],
                 "lost": lost.astype(jnp.float32), "_d": d}
 
-    def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array) -> jax.Array:
+    def _observe(self, p, grip: Grip, maneuver: jax.Array, t: jax.Array, d: jax.Array,
+                 delta: jax.Array) -> jax.Array:
         c = self.config
         q = p.qpos[self.base.joint_qadr]
         q_ref = jnp.concatenate([self.arm_q[maneuver], grip.q_hand_ref[maneuver, t]])
@@ -251,6 +252,9 @@ class TrackingEnv:
         parts += [fp.reshape(-1), fq.reshape(-1)]
         # planned hand frames, as the way still to go from the current hand pose (rad)
         parts.append((grip.q_hand_ref[maneuver, future] - p.qpos[self.base.hand_qadr]).reshape(-1))
+        # the low-pass filter's state δq in action units: without it the state is not Markov
+        # (the same observation follows different filtered targets)
+        parts.append(delta / c.action_scale)
         parts.append(jnp.reshape(t / c.episode_steps, (1,)))
         parts.append(jax.nn.one_hot(maneuver, self.n_maneuvers))
         return jnp.concatenate(parts).astype(jnp.float32)
@@ -272,7 +276,7 @@ class TrackingEnv:
         metrics = {k: zero for k in terms} | {"unstable": zero}
         return State(
             pipeline_state=physics,
-            obs=self._observe(physics, grip, maneuver, t, d),
+            obs=self._observe(physics, grip, maneuver, t, d, jnp.zeros(self.action_size)),
             reward=zero,
             done=1.0 - grip.valid[maneuver],
             metrics=metrics,
@@ -305,7 +309,7 @@ class TrackingEnv:
         metrics = {**state.metrics, **terms, "unstable": jnp.logical_not(ok).astype(jnp.float32)}
         return state.replace(
             pipeline_state=physics,
-            obs=self._observe(physics, grip, maneuver, jnp.minimum(t, self.config.episode_steps), d),
+            obs=self._observe(physics, grip, maneuver, jnp.minimum(t, self.config.episode_steps), d, delta),
             reward=reward,
             done=done.astype(jnp.float32),
             metrics=metrics,

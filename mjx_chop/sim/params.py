@@ -22,6 +22,7 @@ contact parameters are the pairs'):
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import jax
@@ -185,3 +186,46 @@ def batch_params(params: PhysicsParams, model: mujoco.MjModel, n: int) -> Physic
         return a
 
     return jax.tree.map(one, params, ref)
+
+
+@dataclasses.dataclass(frozen=True)
+class DomainRandomization:
+    """Per-episode physics, drawn uniformly as factors on a base ``PhysicsParams`` (the shape of
+    Playground's ``domain_randomize``: a pure function of a key). Each range is (low, high) of a
+    multiplicative factor, or None to leave the field alone:
+
+    * ``friction``: one factor per episode on the sliding friction of every contact pair;
+    * ``mass``: one factor per body on its mass (inertia scaled with it);
+    * ``kp`` / ``kv``: one factor per actuator on its position gain / damping.
+
+    Off by default everywhere (no ``DomainRandomization`` given ⇒ nominal physics)."""
+
+    friction: tuple[float, float] | None = None
+    mass: tuple[float, float] | None = None
+    kp: tuple[float, float] | None = None
+    kv: tuple[float, float] | None = None
+
+    def validate(self) -> None:
+        for name in ("friction", "mass", "kp", "kv"):
+            r = getattr(self, name)
+            if r is None:
+                continue
+            if len(r) != 2 or not (0 < r[0] <= r[1] < np.inf):
+                raise ConfigError(f"domain randomization {name}={r!r} is out of range; allowed: (low, high) "
+                                  "factors with 0 < low ≤ high")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def sample(self, key: jax.Array, base: PhysicsParams) -> PhysicsParams:
+        """One env's physics (pure, jittable; vmap over keys for a batch)."""
+        k_f, k_m, k_p, k_v = jax.random.split(key, 4)
+
+        def factor(k, r, shape):
+            return jax.random.uniform(k, shape, minval=r[0], maxval=r[1]) if r is not None else jnp.ones(shape)
+
+        friction = base.pair_friction.at[:, :2].multiply(factor(k_f, self.friction, ()))
+        mass = base.body_mass * factor(k_m, self.mass, base.body_mass.shape)
+        return base.replace(pair_friction=friction, body_mass=mass,
+                            kp=base.kp * factor(k_p, self.kp, base.kp.shape),
+                            kv=base.kv * factor(k_v, self.kv, base.kv.shape))
