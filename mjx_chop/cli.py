@@ -372,6 +372,31 @@ def cmd_tracking_learns(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """K settings × S seeds of one contact parameter trained as one compiled program."""
+    import mjx_chop
+    from mjx_chop.jobs import sweep
+
+    mjx_chop.enable_compilation_cache()
+    values = args.values if args.values is not None else sweep.PAPER_VALUES.get(args.param)
+    if values is None:
+        raise ConfigError(f"--values is required for --param {args.param} (the paper's values exist for "
+                          f"{', '.join(sweep.PAPER_VALUES)})")
+    seeds = tuple(_int_seed(s) for s in args.seeds.split(",") if s.strip())
+    cfg = sweep.SweepConfig(param=args.param, values=tuple(map(_freeze, sweep.parse_values(args.param, values))),
+                            task=args.task, seeds=seeds, budget=args.budget, impl=args.impl,
+                            envs_per_group=args.envs_per_group, num_epochs=args.epochs)
+    cfg.validate()
+    out = args.out or os.path.join("runs", "sweeps", args.param)
+    sweep.run_sweep(cfg, out, results_dir=args.results, overwrite=args.overwrite, stop_after=args.stop_after,
+                    throughput=not args.no_throughput, command=_command(), log=lambda m: print(m, flush=True))
+    return 0
+
+
+def _freeze(v):
+    return tuple(v) if isinstance(v, list) else v
+
+
 def _command() -> str:
     return "mjx-chop " + " ".join(sys.argv[1:])
 
@@ -541,6 +566,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--budget", default="fast")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_plan.json"))
     s.set_defaults(fn=cmd_bench_plan)
+    s = sub.add_parser("sweep", help="contact-parameter sweep: K settings × S seeds trained as one program")
+    s.add_argument("--param", required=True, help="solimp, impratio, friction, solref or noslip")
+    s.add_argument("--values", default=None,
+                   help="JSON list of settings, e.g. '[0.5, 1, 2]' or '[[0.9, 0.95, 0.001]]' (solimp: d0, dwidth, "
+                        "width m); default for solimp and impratio: the paper's")
+    s.add_argument("--task", default="grip", help="grip (relocation when it exists)")
+    s.add_argument("--seeds", default="0,1", help="comma list of integer seeds (default 0,1)")
+    s.add_argument("--budget", default="cpu", help="cpu or paper (the PPO settings of each group)")
+    s.add_argument("--impl", default=None, help="backend: c (default on CPU) or jax")
+    s.add_argument("--envs-per-group", type=int, default=None, help="envs per setting×seed (cpu default 32)")
+    s.add_argument("--epochs", type=int, default=None, help="epochs (default: the budget's)")
+    s.add_argument("--out", default=None, help="run folder: config, checkpoint (default runs/sweeps/PARAM)")
+    s.add_argument("--results", default=None, help="folder for sweep.json/.png/.md (default: the run folder)")
+    s.add_argument("--overwrite", action="store_true", help="start over instead of resuming")
+    s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
+    s.add_argument("--no-throughput", action="store_true", help="skip the one-program vs one-after-another timing")
+    s.set_defaults(fn=cmd_sweep)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")

@@ -39,6 +39,15 @@ def test_models_json(capsys) -> None:
         (["grip", "standard", "--impl", "jax"], "noslip_iterations=10 cannot be honoured by impl 'jax'"),
         (["tracking-learns", "--seed", "one"], "--seed='one' is not an integer"),
         (["bench-robustness", "--envs", "0"], "--envs=0 must be ≥ 1"),
+        (["sweep", "--param", "stiffness", "--values", "[1]"], "unknown sweep parameter 'stiffness'"),
+        (["sweep", "--param", "solimp", "--values", "[[0.85, 1.2, 0.001]]"], "solimp value [0.85, 1.2, 0.001] is out of range"),
+        (["sweep", "--param", "solimp", "--values", "[[0.9, 0.95, 0.001], [0.9]]"], "is ragged"),
+        (["sweep", "--param", "impratio", "--values", "[]"], "non-empty list"),
+        (["sweep", "--param", "impratio", "--values", "[-1]"], "impratio value -1 is out of range; allowed: > 0"),
+        (["sweep", "--param", "friction", "--values", "[-0.5]"], "allowed: ≥ 0"),
+        (["sweep", "--param", "friction"], "--values is required"),
+        (["sweep", "--param", "impratio", "--task", "relocate"], "task 'relocate' has no sweep yet"),
+        (["sweep", "--param", "impratio", "--seeds", "0,0"], "distinct integers"),
     ],
 )
 def test_bad_input_exits_2(argv, message) -> None:

@@ -16,25 +16,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_chop.control.ppo import cpu_budget, make_train
-from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip
-from mjx_chop.grip.ik import GripIK
-from mjx_chop.grip.opening import hand_opening
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
 from mjx_chop.io import provenance, write_json
-from mjx_chop.grip.pose import solve_styles
-from mjx_chop.grip.styles import parse_style
+from mjx_chop.jobs.grips import default_grip
 
 
 def standard_grip(env: TrackingEnv):
     """The standard style's grip at default x, with the IK's opening motion as hand reference."""
-    ik = GripIK(env.mj_model, env.info)
-    style = parse_style("standard")
-    closed = solve_styles(ik, [style])
-    r = jax.tree.map(lambda a: a[0], closed)
-    x = ik.default_x(style)
-    sa = ik.style_arrays(style)
-    pts = np.asarray(ik.contact_points(jnp.asarray(x, jnp.float32), r.theta, sa))
-    opening, _ = hand_opening(ik, jnp.asarray(x, jnp.float32)[None], jax.tree.map(lambda a: a[None], sa), closed)
-    return make_grip(env, style, np.asarray(r.q), pts, opening[0])
+    return default_grip(env, "standard")
 
 
 def raw_rate(env: TrackingEnv, grip, num_envs: int, steps: int, sigma: float) -> tuple[float, float]:

@@ -259,6 +259,9 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         # run_epochs then has the same avals as the one from init, so it never recompiles.
         params = jax.tree.map(lambda a: jax.lax.convert_element_type(a, jnp.float32), params)
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.float32))
+        # Brax leaves std_eps weakly typed; strong here (and so in every state after) so a state
+        # restored from disk (which cannot be weak) has the same avals and compiles nothing new.
+        normalizer = normalizer.replace(std_eps=jax.lax.convert_element_type(normalizer.std_eps, jnp.float32))
         m = env.n_maneuvers
         first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m), physics)
         k_which, k_phase, k_physics = jax.random.split(k_env, 3)
