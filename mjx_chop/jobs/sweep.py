@@ -287,6 +287,7 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
             raise ConfigError(f"{out_dir} holds a sweep with another config; pass --overwrite to start over, "
                               "or another --out")
     write_json(record, cfg_path)
+    origin = provenance(command, record)  # taken now: the code that runs is the code at start
     n_calls = prog.ppo.num_epochs // prog.ppo.epochs_per_call
     state = prog.init(prog.keys, prog.grip, prog.physics)
     curves: dict[str, list] = {"env_steps": [], "wall_s": [], "eval_score": [], "train_reward": []}
@@ -339,7 +340,7 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
         result |= measure_throughput(prog, state)
         log(f"throughput: one program {result['sweep_samples_per_s']:,.0f} samples/s, one after another "
             f"{result['sequential_samples_per_s']:,.0f} → ratio {result['throughput_ratio']:.2f}")
-    result["provenance"] = provenance(command, record)
+    result["provenance"] = origin
     os.makedirs(results_dir, exist_ok=True)
     write_json(result, os.path.join(results_dir, "sweep.json"))
     atomic_write_text(os.path.join(results_dir, "sweep.md"), table(result))
