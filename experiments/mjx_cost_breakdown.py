@@ -22,7 +22,7 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, smooth, solver
 
-from mjx_chop.io import write_json
+from mjx_chop.io import provenance, write_json
 from mjx_chop.scene import SceneConfig, build
 
 REPEAT = 10  # stage applications per timed call (amortizes dispatch)
@@ -123,7 +123,8 @@ def main() -> None:
                 "contact_pairs": pairs, "mjx_constraint_rows": efc_rows, "native_active_contacts": active,
                 "native_constraint_rows": int(d_native.nefc), "native_step_us": 1e6 * native_step_s,
                 "native_stage_us": native_stage_us, "mjx_stages": rows,
-                "native_over_mjx_one_thread": 1e6 * native_step_s / whole}, args.out)
+                "native_over_mjx_one_thread": 1e6 * native_step_s / whole,
+                "provenance": provenance(config=vars(args))}, args.out)
     print(f"wrote {args.out}")
 
 

@@ -26,6 +26,11 @@ def _set_xla_flags() -> None:
     os.environ["XLA_FLAGS"] = flags
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     os.environ.setdefault("MUJOCO_GL", "egl")
+    # XLA:CPU logs an ERROR line of several kB ("Target machine feature +prefer-no-gather is not
+    # supported on the host machine") on every load from the persistent compilation cache, even on
+    # the machine that compiled it: it counts LLVM tuning preferences as CPU features
+    # (openxla/xla#44565). Only C++-side logs are silenced; set TF_CPP_MIN_LOG_LEVEL=0 to see them.
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
 _set_xla_flags()

@@ -9,7 +9,7 @@ import time
 from collections.abc import Sequence
 
 from mjx_chop.errors import ConfigError
-from mjx_chop.io import write_json
+from mjx_chop.io import provenance, write_json
 
 MODELS_DIR = "models"
 RESULTS_DIR = os.path.join("experiments", "results")
@@ -207,7 +207,7 @@ def cmd_pose(args: argparse.Namespace) -> int:
     drift = P.hold_drift(spec_red, m_red, ik.info, P.scene_qpos(m_red, ik, q), style, args.hold)
     record["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist()}
     stem = os.path.join(args.out_dir, f"pose_{args.hand}_{style.key}")
-    write_json(record, stem + ".json")
+    write_json({**record, "provenance": provenance(_command())}, stem + ".json")
     save_png(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), label=f"{style} {style.name}"), stem + ".png")
     res = ", ".join(f"{f} {1000 * v:.2f}" for f, v in record["residual_m"].items())
     pen = ", ".join(f"{f} {1000 * v:.2f}" for f, v in record["penetration_m"].items())
@@ -256,7 +256,8 @@ def cmd_poses(args: argparse.Namespace) -> int:
               f"  {search_text}", flush=True)
         images.append(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
     out = save_png(P.contact_sheet(images, columns=3), args.out)
-    write_json({"hand": args.hand, "hold_seconds": args.hold, "hold_bound_m": P.HOLD_BOUND, "poses": records},
+    write_json({"hand": args.hand, "hold_seconds": args.hold, "hold_bound_m": P.HOLD_BOUND, "poses": records,
+                "provenance": provenance(_command())},
                os.path.splitext(out)[0] + ".json")
     print(f"{n_held} of {len(styles)} styles hold their sticks for {args.hold:g} s (default x or the hold search)")
     print(f"wrote {out}")
@@ -297,7 +298,7 @@ def _grip_config(args: argparse.Namespace, style: str):
     from mjx_chop.control.ppo import budget
     from mjx_chop.control.tracking import TrackingConfig
     from mjx_chop.grip.bo import BOConfig
-    from mjx_chop.grip.optimize import make_run_config
+    from mjx_chop.jobs.grip import make_run_config
 
     if args.evals is not None and args.evals < 1:
         raise ConfigError(f"--evals={args.evals} must be ≥ 1")
@@ -313,7 +314,7 @@ def _grip_config(args: argparse.Namespace, style: str):
 def cmd_grip(args: argparse.Namespace) -> int:
     """BO over contact positions, PPO on the open-close maneuvers as the evaluation."""
     import mjx_chop
-    from mjx_chop.grip.optimize import run_dir_name, run_grip
+    from mjx_chop.jobs.grip import run_dir_name, run_grip
     from mjx_chop.grip.styles import parse_style
 
     mjx_chop.enable_compilation_cache()
@@ -330,7 +331,7 @@ def cmd_grip(args: argparse.Namespace) -> int:
 def cmd_grip_all(args: argparse.Namespace) -> int:
     """Every valid style of the hand, then the comparison of normalized returns."""
     import mjx_chop
-    from mjx_chop.grip.optimize import GripPipeline, compare_styles, run_dir_name, run_grip
+    from mjx_chop.jobs.grip import GripPipeline, compare_styles, run_dir_name, run_grip
     from mjx_chop.grip.styles import enumerate_styles, parse_style
 
     mjx_chop.enable_compilation_cache()

@@ -11,7 +11,7 @@ import pytest
 
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.bo import BayesOpt, BOConfig
-from mjx_chop.grip.optimize import GripPipeline, make_run_config, run_grip
+from mjx_chop.jobs.grip import GripPipeline, make_run_config, run_grip
 
 BRANIN_MIN = 0.397887  # global minimum of the Branin function
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from mjx_chop.grip.ik import GripIK
 from mjx_chop.grip.styles import enumerate_styles
-from mjx_chop.io import write_json
+from mjx_chop.io import provenance, write_json
 from mjx_chop.scene import build, reduced_config
 
 
@@ -77,5 +77,5 @@ def run(hand: str = "standard", candidates: int = 16, out: str | None = None, se
             f"{row['candidates_all_contacts_reached']:>4}/{candidates:<3} {row['max_residual_mm_median']:>20.2f} "
             f"{row['max_penetration_mm']:>10.3f}")
     if out:
-        write_json(result, out)
+        write_json({**result, "provenance": provenance()}, out)
     return result

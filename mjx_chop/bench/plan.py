@@ -8,7 +8,7 @@ import jax
 import numpy as np
 
 from mjx_chop.bench.plan_numpy import plan_numpy
-from mjx_chop.io import write_json
+from mjx_chop.io import provenance, write_json
 from mjx_chop.planner.plan import BUDGETS, STATUS, Planner, make_query
 from mjx_chop.planner.run import random_queries, stage_latency, start_state
 
@@ -73,7 +73,7 @@ def run(n_queries: int, out: str, budget: str = "fast", n_baseline: int = 5, rep
                         "jax_path_lengths_m": [lengths[i] for i in ok_idx]},
         "ratio_numpy_over_jax_p50": float(np.median(base_ms) / np.median(jax_same)),
     }
-    write_json(report, out)
+    write_json({**report, "provenance": provenance(config={"budget": budget, "queries": n_queries})}, out)
     print(f"planner ({budget}) on {report['device']}: compile {compile_s:.1f} s; per query p50 {report['plan_p50_ms']:.1f}"
           f" ms, p95 {report['plan_p95_ms']:.1f} ms over {n_queries} queries ({report['compiles_for_all_queries']}"
           f" compile); statuses {report['status_counts']}")

@@ -7,7 +7,6 @@ batch ÷ native ``mujoco.rollout`` physics steps/s on all threads.
 """
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Sequence
@@ -18,6 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from mjx_chop.io import provenance, write_json
 from mjx_chop.scene import SceneConfig
 from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
 
@@ -101,6 +101,8 @@ def run(impls: Sequence[str] = ("c", "jax"), batches: dict[str, Sequence[int]] |
         n_ctrl_steps: int = 20, scene: SceneConfig = SceneConfig(), out: str | None = None,
         log=print) -> dict:
     """Run the benchmark; returns and optionally writes the JSON result."""
+    origin = provenance(config={"impls": list(impls), "batches": batches, "n_ctrl_steps": n_ctrl_steps,
+                                "scene": scene.to_dict()})
     batches = batches or {"c": (1, 16, 64, 256, 1024), "jax": (1, 16, 64, 256), "warp": (1, 256, 1024, 4096)}
     result: dict = {"scene": scene.morphology, "n_substeps": scene.n_substeps, "sim_dt": scene.sim_dt,
                     "device": jax.devices()[0].device_kind, "cpu_count": os.cpu_count(), "backends": {}}
@@ -142,7 +144,5 @@ def run(impls: Sequence[str] = ("c", "jax"), batches: dict[str, Sequence[int]] |
     for impl, r in result["backends"].items():
         log(f"ratio {impl} / native ({max(native, key=native.get)}): {r['ratio_to_native']:.3f} at batch {r['best_batch']}")
     if out:
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as f:
-            json.dump(result, f, indent=2)
+        write_json({**result, "provenance": origin}, out)
     return result

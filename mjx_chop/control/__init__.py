@@ -1,1 +1,2 @@
-"""Tracking control: chopsticks kinematics, reference maneuvers, the tracking task and PPO."""
+"""Tasks on the env core and their trainer: the grip-maneuver tracking task (rewards as named
+terms, observations, termination) and the pure PPO trainer on brax.training pieces."""

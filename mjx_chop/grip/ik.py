@@ -130,13 +130,13 @@ class GripIK:
     # --------------------------------------------------------------- set-up (host)
     def _tpose(self, m: mujoco.MjModel) -> np.ndarray:
         """The IK's initial pose (Fig. pose_pregrasping): fingers lightly curled."""
-        from mjx_chop.scene.keyframe import PREGRIP, PREGRIP_TRIFINGER, _is_flexion
+        from mjx_chop.scene.keyframe import PREGRIP, PREGRIP_TRIFINGER, is_flexion
 
         frac = PREGRIP_TRIFINGER if self.info.hand.name == "trifinger" else PREGRIP
         q = np.zeros(len(self.kin.joint_names))
         for i, j in enumerate(self.kin.joint_names):
             f = j.split("_")[0]
-            if _is_flexion(j) and f in frac:
+            if is_flexion(j) and f in frac:
                 q[i] = self.kin.lower[i] + frac[f] * (self.kin.upper[i] - self.kin.lower[i])
         return np.clip(q, self.kin.lower, self.kin.upper)
 

@@ -2,8 +2,9 @@
 
 Each is one second long: the chopsticks open and close several times while the arm holds a
 static pose that points them in a different direction. In the palm frame the lower stick stays
-at its grip pose and the opening angle follows φ(t) = φ_max · ½ (1 − cos 2π f t) (starts and
-ends closed, ``f`` openings per second). References are sampled at the control rate and padded
+at its grip pose and the opening angle follows φ(t) = φ_max · ½ (1 − cos 2π f t) (starts
+closed, ``f`` openings per second; it ends closed only for whole f, so the 2.5-Hz maneuver ends
+open). References are sampled at the control rate and padded
 past the end so the policy's look-ahead (SPEC §5: 6 frames at 0.05 s) is always defined.
 """
 from __future__ import annotations

@@ -72,11 +72,11 @@ def render_pose(m: mujoco.MjModel, qpos: np.ndarray, width: int = 360, height: i
             tiles.append(r.render())
     image = np.concatenate(tiles, axis=1)
     if label:
-        image = _stamp(image, label)
+        image = stamp_label(image, label)
     return image
 
 
-def _stamp(image: np.ndarray, text: str) -> np.ndarray:
+def stamp_label(image: np.ndarray, text: str) -> np.ndarray:
     """Write ``text`` in the top-left corner (matplotlib's Agg canvas, no display needed)."""
     import matplotlib
 

@@ -1,1 +1,2 @@
-"""The motion planner (paper §6): arm IK so far; grasping model and trajectories to come (issue 5)."""
+"""The motion planner (paper §6): grasp metric and particle swarm, configuration and reachability
+networks, analytic arm IK, Bézier/slerp trajectory optimization, throws, the jitted planner."""

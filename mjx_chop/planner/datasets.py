@@ -153,9 +153,10 @@ def train_networks(cfg: PlannerDataConfig = PlannerDataConfig(), data_dir: str =
     }
     for spec, path in ((N.CONFIG_NET, c_path), (N.REACH_NET, r_path)):
         N.save(spec, N.load(spec, path), path, {"report": report[spec.name], "config": report["config"]})
-    from mjx_chop.io import write_json
+    from mjx_chop.io import provenance, write_json
 
-    write_json(report, os.path.join(data_dir, "planner_training.json"))
+    write_json({**report, "provenance": provenance(config=report["config"])},
+               os.path.join(data_dir, "planner_training.json"))
     _plot_curves(c_curve, r_curve, os.path.join(data_dir, "planner_training.png"))
     return report
 

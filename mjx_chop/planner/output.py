@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from mjx_chop.errors import ConfigError
-from mjx_chop.io import write_json
+from mjx_chop.io import provenance, write_json
 from mjx_chop.planner.grasp import KINDS
 from mjx_chop.planner.plan import PHASES, STATUS, PlannerConfig, PlanQuery, PlanResult, Trajectory
 
@@ -53,7 +53,7 @@ def save_plan(stem: str, result: PlanResult, query: PlanQuery, config: PlannerCo
     tmp = stem + ".tmp.npz"
     np.savez_compressed(tmp, **trajectory_arrays(result))
     os.replace(tmp, stem + ".npz")
-    write_json(plan_metadata(result, query, config, throw, latency), stem + ".json")
+    write_json({**plan_metadata(result, query, config, throw, latency), "provenance": provenance()}, stem + ".json")
     return stem + ".npz", stem + ".json"
 
 

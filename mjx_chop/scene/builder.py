@@ -30,6 +30,9 @@ ARM_JOINTS = (
     ("wrist_pitch", (0, 1, 0), (-1.2, 1.2)),
     ("wrist_yaw", (0, 0, 1), (-0.8, 0.8)),
 )
+# Keyframe arm angles (rad), in ARM_JOINTS order: hand in front of the body, thumb up,
+# sticks pointing forward and down towards the table.
+ARM_KEYFRAME = (0.25, 0.55, 0.0, -0.95, 1.35, 0.25, 0.0)
 STICK_NAMES = ("stick1", "stick2")  # 1 = upper, 2 = lower (SPEC §1)
 STICK_RGBA = ((0.55, 0.33, 0.16, 1.0), (0.75, 0.5, 0.25, 1.0))
 
@@ -256,8 +259,6 @@ def add_arm(world: mujoco.MjsBody, armature: float) -> tuple[mujoco.MjsBody, lis
 
 def keyframe_palm_pose() -> tuple[np.ndarray, np.ndarray]:
     """World position (m) and quaternion of the palm when the arm is at ``ARM_KEYFRAME``."""
-    from mjx_chop.scene.keyframe import ARM_KEYFRAME
-
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
     spec.compiler.autolimits = True

@@ -6,8 +6,9 @@ index knuckle to between the thumb and index tips, stick 2 from under the web to
 ring tip). With the sticks held in place the fingers then close until they meet them, the PD
 targets become the reached angles plus ``SQUEEZE`` on the fingers that touch, the sticks are
 released and a short native-MuJoCo settle gives the keyframe ``grip``. Build-time only.
-Known limit: this grip holds the sticks for about 1 s, not 5 s (issue 2 note); the jittable
-grip IK of issue 3 is meant to replace the designed stick lines.
+The shipped keyframes start from the grip IK's pose instead when ``scene/data/grip_<hand>.json``
+exists (``mjx-chop keyframes``); the helpers here (``grip_qpos``, ``press_targets``,
+``soft_release``) also settle the tracking task's grips.
 """
 from __future__ import annotations
 
@@ -21,11 +22,8 @@ import numpy as np
 from mjx_chop.errors import ConfigError
 from mjx_chop.scene.layout import StickLayout, default_stick_layout
 
-from mjx_chop.scene.builder import ARM_JOINTS, STICK_NAMES, SceneInfo, quat_from_x_axis
+from mjx_chop.scene.builder import ARM_JOINTS, ARM_KEYFRAME, STICK_NAMES, SceneInfo, quat_from_x_axis
 
-# Keyframe arm angles (rad), in ARM_JOINTS order: hand in front of the body, thumb up,
-# sticks pointing forward and down towards the table.
-ARM_KEYFRAME = (0.25, 0.55, 0.0, -0.95, 1.35, 0.25, 0.0)
 
 # Which hand capsule touches which stick in the default (standard, 1,1,1,2,0) grip.
 STANDARD_CONTACTS = (
@@ -68,7 +66,8 @@ FRONT2_OFFSET = (0.0, 0.0, 0.0)  # m, palm frame, added to the point ahead of th
 REAR_OVERHANG = 0.07  # m the rear end sticks out behind the rear point (standard hand)
 
 
-def _is_flexion(jname: str) -> bool:
+def is_flexion(jname: str) -> bool:
+    """True for a finger joint that curls the finger (flexion, PIP, DIP, thumb IP), by name."""
     return "palm" not in jname and any(k in jname for k in ("flex", "pip", "dip", "_ip"))
 
 
@@ -96,7 +95,7 @@ class _Hand:
         self.joint_of = [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)]
         self.qadr = np.array([m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in range(m.nu)])
         self.lo, self.hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
-        self.flex = np.array([_is_flexion(j) for j in self.joint_of])
+        self.flex = np.array([is_flexion(j) for j in self.joint_of])
         self.finger = [j.split("_")[0] for j in self.joint_of]
 
     def targets(self, base: np.ndarray, fractions: dict[str, float]) -> np.ndarray:

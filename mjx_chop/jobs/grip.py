@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.io import atomic_write_bytes, atomic_write_text, write_json
+from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, write_json
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
 from mjx_chop.errors import ConfigError
@@ -258,7 +258,7 @@ def write_artifacts(config: GripRunConfig, out_dir: str, history: list[dict], pi
     record = pose_record(pipe.ik, style, x, result, 0)
     record |= {"score": best["score"], "evaluation": best["k"], "per_maneuver": best["per_maneuver"],
                "maneuvers": [m.name for m in config.tracking.maneuvers]}
-    write_json(record, os.path.join(out_dir, "best_pose.json"))
+    write_json({**record, "provenance": provenance(config=config.to_dict())}, os.path.join(out_dir, "best_pose.json"))
     fingers = pipe.ik.fingers
     with open(os.path.join(out_dir, "history.csv.tmp"), "w", newline="") as f:
         w = csv.writer(f)
@@ -316,7 +316,7 @@ def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], e
     import imageio.v2 as imageio
     import mujoco
 
-    from mjx_chop.grip.pose import _stamp
+    from mjx_chop.grip.pose import stamp_label
 
     d = mujoco.MjData(m)
     frames = []
@@ -330,7 +330,7 @@ def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], e
                 cam.lookat[:] = palm.xpos + palm.xmat.reshape(3, 3) @ np.array([0.12, 0.0, -0.03])
                 cam.distance, cam.azimuth, cam.elevation = 0.55, 135.0, -20.0
                 r.update_scene(d, cam)
-                frames.append(_stamp(r.render(), f"{label} t={t / 100:.2f}s"))
+                frames.append(stamp_label(r.render(), f"{label} t={t / 100:.2f}s"))
     imageio.mimsave(path, frames, duration=every / 100 * 2, loop=0)
     return path
 

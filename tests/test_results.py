@@ -1,0 +1,64 @@
+"""Shipped results say where they came from and still match what today's code writes."""
+from __future__ import annotations
+
+import dataclasses
+import glob
+import json
+import os
+import re
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join(ROOT, "experiments", "results")
+FILES = sorted(glob.glob(os.path.join(RESULTS, "**", "*.json"), recursive=True))
+
+
+def _load(rel: str) -> dict:
+    with open(os.path.join(RESULTS, rel)) as f:
+        return json.load(f)
+
+
+def _plain(x):
+    return json.loads(json.dumps(x))
+
+
+@pytest.mark.parametrize("path", FILES, ids=[os.path.relpath(p, RESULTS) for p in FILES])
+def test_every_result_has_provenance(path) -> None:
+    with open(path) as f:
+        record = json.load(f)
+    prov = record.get("provenance")
+    assert isinstance(prov, dict), f"{path} has no provenance block"
+    assert re.fullmatch(r"[0-9a-f]{40}", prov.get("commit", "")), prov.get("commit")
+    for key in ("command", "versions", "device", "utc"):
+        assert key in prov, key
+
+
+def test_tracking_results_match_todays_config() -> None:
+    """The learning and trainer results were made with today's tracking task and cpu budget."""
+    from mjx_chop.control.ppo import cpu_budget
+    from mjx_chop.control.tracking import TrackingConfig
+
+    learns = _load("tracking_learns.json")
+    assert {"trained_score", "zero_action_score", "curve"} <= set(learns)
+    assert learns["provenance"]["config"]["tracking"] == _plain(TrackingConfig().to_dict())
+    assert learns["provenance"]["config"]["ppo"] == _plain(cpu_budget().__dict__)
+    train = _load("bench_train.json")
+    assert {"trainer_samples_per_s", "num_envs", "trainer_over_best_raw"} <= set(train)
+    assert train["provenance"]["config"]["ppo"] == _plain(dataclasses.asdict(cpu_budget()))
+    rows = _load("grip_robustness.json")["rows"]
+    assert rows and {"sigma_rad", "kept_share", "noslip_iterations"} <= set(rows[0])
+
+
+@pytest.mark.parametrize("param", ["solimp", "impratio"])
+def test_sweep_results_match_todays_config(param) -> None:
+    from mjx_chop.jobs.sweep import PAPER_VALUES, SweepConfig
+
+    result = _load(f"sweeps/{param}/sweep.json")
+    assert {"values", "final_scores", "seeds", "compiles", "throughput_ratio"} <= set(result)
+    assert result["values"] == PAPER_VALUES[param] and len(result["final_scores"]) == len(result["values"])
+    cfg = SweepConfig(param=param, values=tuple(tuple(v) if isinstance(v, list) else v for v in result["values"]),
+                      seeds=tuple(result["seeds"]))
+    recorded = result["provenance"]["config"]
+    assert recorded["tracking"] == _plain(cfg.tracking().to_dict())
+    assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
