@@ -226,6 +226,9 @@ def cmd_poses(args: argparse.Namespace) -> int:
 
     if args.search < 1:
         raise ConfigError(f"--search {args.search}: must be ≥ 1 (1 = no search)")
+    if not args.out.lower().endswith(".png"):
+        raise ConfigError(f"--out {args.out!r} must be a .png file (the contact sheet; the JSON is written beside "
+                          "it with the same stem)")
     ik, (spec_red, m_red), m_full = _grip_ik(args.hand)
     styles = enumerate_styles(len(ik.fingers))
     x = np.stack([ik.default_x(s) for s in styles])
@@ -486,7 +489,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--search", type=int, default=17,
                    help="IK candidates near default x tried when a style's default pose drops a stick (1: none; "
                         "17 reuses the all-styles IK compile)")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "poses_standard.png"))
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "poses_standard.png"),
+                   help="a .png file: the contact sheet (the JSON goes beside it, same stem)")
     s.set_defaults(fn=cmd_poses)
     s = sub.add_parser("keyframes", help="ship the grip IK pose that the scene keyframe starts from")
     s.add_argument("--hand", default="standard")

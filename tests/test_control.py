@@ -60,7 +60,8 @@ def test_slerp_end_points_and_unit_norm() -> None:
 
 # ----------------------------------------------------------------------------- the env
 def test_tracking_env_smoke(env, grip) -> None:
-    """jit reset/step, observation shape, finite values, reward in (0, 1], terms logged."""
+    """jit reset/step, observation shape, finite values, the zero-action grip keeps the sticks
+    near their reference at the start (reward above exp(−1) for the first steps), terms logged."""
     reset = jax.jit(env.reset, static_argnums=2)
     step = jax.jit(env.step)
     for maneuver in range(env.n_maneuvers):
@@ -73,7 +74,8 @@ def test_tracking_env_smoke(env, grip) -> None:
             rewards.append(float(s.reward))
             if s.done:
                 break
-        assert all(0.0 <= r <= 1.0 for r in rewards)
+        # the first 3 steps: φ ≤ 0.03 φ_max, the still hand is almost on its reference
+        assert min(rewards[:3]) > np.exp(-1.0), rewards[:3]
         assert {"r_hand", "r_chop", "r_contact", "lost"} <= set(s.metrics)
     # The standard grip at default x holds with zero actions in at least one direction for the
     # whole (shortened) episode, which then ends by truncation, not failure.
@@ -103,14 +105,16 @@ def test_gae_scan_equals_plain_loop() -> None:
     rewards, values = rng.normal(size=(T, B)), rng.normal(size=(T, B))
     bootstrap = rng.normal(size=B)
     termination = (rng.random((T, B)) < 0.15).astype(float)
-    truncation = np.zeros((T, B))
+    truncation = (rng.random((T, B)) < 0.15).astype(float) * (1 - termination)
     vs, adv = compute_gae(jnp.asarray(truncation), jnp.asarray(termination), jnp.asarray(rewards),
                           jnp.asarray(values), jnp.asarray(bootstrap), lam, gamma)
     want = np.zeros((T, B))
     next_value, acc = bootstrap.copy(), np.zeros(B)
     for t in reversed(range(T)):
-        delta = rewards[t] + gamma * (1 - termination[t]) * next_value - values[t]
-        acc = delta + gamma * lam * (1 - termination[t]) * acc
+        # a truncated step has no observed successor: no TD error there and no trace through it
+        keep = 1 - truncation[t]
+        delta = (rewards[t] + gamma * (1 - termination[t]) * next_value - values[t]) * keep
+        acc = delta + gamma * lam * (1 - termination[t]) * keep * acc
         want[t] = acc + values[t]
         next_value = values[t]
     np.testing.assert_allclose(vs, want, rtol=1e-5, atol=1e-5)
@@ -140,14 +144,25 @@ def test_trainer_runs_vmapped_and_deterministic(env, grip) -> None:
     np.testing.assert_array_equal(m1["reward"], m2["reward"])
     np.testing.assert_array_equal(m1["reward"][0], m1["reward"][1])
     assert np.all(np.isfinite(m1["policy_loss"]))
-    np.testing.assert_allclose(m1["sigma"][:, 0], TINY_PPO.sigma_start)
+
+    def policy_std(ts):
+        return [leaf for path, leaf in jax.tree_util.tree_leaves_with_path(ts.params.policy) if "std_param" in str(path)]
+
+    # σ is the policy's own (untrained) std parameter: after epoch k it holds σ(samples before k)
+    # = start + (k−1)·samples/decay·(end − start), here 0.05 then 0.05 − 0.5·0.04 = 0.03.
+    samples = TINY_PPO.num_envs * TINY_PPO.unroll_length
+    for state, epochs in ((ts1, 1), (run(ts1, grips)[0], 2)):
+        want = TINY_PPO.sigma_start + (epochs - 1) * samples / TINY_PPO.sigma_decay_steps * (
+            TINY_PPO.sigma_end - TINY_PPO.sigma_start)
+        for leaf in policy_std(state):
+            np.testing.assert_allclose(np.asarray(leaf), want, rtol=1e-5)
     other = jax.tree.map(lambda a: a, grips)
     other = dataclasses.replace(other, ctrl_base=other.ctrl_base + 0.01)
     run(ts1, other)
     assert run._cache_size() == 1
     ev = jax.jit(jax.vmap(tr.evaluate))(ts1.normalizer, ts1.params, grips)
     assert ev.per_maneuver.shape == (2, env.n_maneuvers)
-    assert np.all((ev.score >= 0) & (ev.score <= 1))
+    np.testing.assert_allclose(ev.score, ev.per_maneuver.mean(axis=1), rtol=1e-6)
     assert ev.qpos.shape == (2, env.n_maneuvers, env.config.episode_steps, env.mj_model.nq)
 
 

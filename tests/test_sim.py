@@ -151,5 +151,6 @@ def test_backends_share_observation_layout(envs) -> None:
 def test_unknown_impl_and_model_fields_on_native() -> None:
     with pytest.raises(ConfigError, match="unknown impl 'cuda'; allowed: jax, warp, c"):
         ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="cuda"))
-    with pytest.raises(ConfigError, match="needs a CUDA GPU"):
-        ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="warp"))
+    if jax.default_backend() != "gpu":  # on a GPU machine with warp installed, warp is allowed
+        with pytest.raises(ConfigError, match="needs a CUDA GPU"):
+            ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="warp"))

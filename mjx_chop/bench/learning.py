@@ -20,6 +20,39 @@ from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
 from mjx_chop.io import provenance, write_json
 
 
+def feed_forward(env: TrackingEnv, grip, scale: float) -> dict:
+    """The open-loop policy that plays the hand reference itself: δq(t) = scale · (q̃(t) − q̃(0))
+    through the env's low-pass filter (the action inverts it, clipped at the action limit).
+    Scored like ``Trainer.evaluate`` (mean reward per step, 0 after a lost grip), with the mean
+    of each reward term while the grip lasts. scale 0 is the zero-action policy. It tells whether
+    moving the hand the way the reference moves also moves the sticks the way theirs move."""
+    c = env.config
+    T = c.episode_steps
+    dq = grip.q_hand_ref - grip.q_hand_ref[:, :1]  # (M, T+pad, n_hand)
+
+    def one(maneuver):
+        s = env.reset(jax.random.key(0), grip, maneuver)
+
+        def body(carry, t):
+            s, alive = carry
+            target = scale * dq[maneuver, t]
+            a = (target - (1 - c.action_filter) * s.info["delta"]) / (c.action_filter * c.action_scale)
+            nxt = env.step(s, a, grip)
+            terms = {k: nxt.metrics[k] for k in nxt.metrics if k.startswith("reward/")}
+            out = (nxt.reward * alive, alive, terms)
+            alive = alive * (1.0 - nxt.done * (1.0 - nxt.info["truncation"]))
+            return (nxt, alive), out
+
+        _, (reward, alive, terms) = jax.lax.scan(body, (s, jnp.ones(())), jnp.arange(1, T + 1))
+        n = jnp.maximum(jnp.sum(alive), 1.0)
+        return jnp.sum(reward) / T, jnp.sum(alive), {k: jnp.sum(v * alive) / n for k, v in terms.items()}
+
+    score, survived, terms = jax.jit(jax.vmap(one))(jnp.arange(env.n_maneuvers))
+    return {"scale": scale, "score": float(jnp.mean(score)), "per_maneuver": np.asarray(score).tolist(),
+            "survived": np.asarray(survived).tolist(),
+            "mean_terms": {k: float(jnp.mean(v)) for k, v in terms.items()}}
+
+
 def zero_policy(params):
     """The same parameters with the policy's weights at 0: its mean action is 0 everywhere."""
     return params.replace(policy=jax.tree.map(jnp.zeros_like, params.policy))
@@ -32,6 +65,7 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
     env = TrackingEnv(TrackingConfig())
     grip = standard_grip(env)
     cfg = ppo_budget(budget)
+    origin = provenance(command, {"ppo": cfg.__dict__, "tracking": env.config.to_dict()})  # the code at start
     tr = make_train(env, cfg)
     init = jax.jit(tr.init)
     run_epochs = jax.jit(tr.run_epochs)
@@ -39,6 +73,10 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
     ts = init(jax.random.key(seed), grip)
     zero = evaluate(ts.normalizer, zero_policy(ts.params), grip)
     zero_score = float(zero.score)
+    reference_play = [feed_forward(env, grip, s) for s in (0.0, 0.5, 1.0)]
+    for r in reference_play:
+        print(f"hand reference played open-loop × {r['scale']}: score {r['score']:.4f}, mean terms "
+              + ", ".join(f"{k.split('/')[1]} {v:.3f}" for k, v in r["mean_terms"].items()))
     curve = [{"epoch": 0, "env_steps": 0, "wall_s": 0.0, "eval_score": float(evaluate(ts.normalizer, ts.params, grip).score)}]
     train_reward: list[float] = []
     print(f"zero-action score {zero_score:.4f} (per maneuver {np.round(np.asarray(zero.per_maneuver), 4).tolist()})")
@@ -65,7 +103,8 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
               "initial_score": curve[0]["eval_score"], "train_wall_s": curve[-1]["wall_s"], "budget": budget,
               "seed": seed, "curve": curve, "train_reward_per_epoch": train_reward,
               "zero_action_per_maneuver": np.asarray(zero.per_maneuver).tolist(),
-              "provenance": provenance(command, {"ppo": cfg.__dict__, "tracking": env.config.to_dict()})}
+              "hand_reference_open_loop": reference_play,
+              "provenance": origin}
     print(f"trained score {final:.4f} vs zero-action {zero_score:.4f}: ratio {result['ratio']:.2f} "
           f"({result['train_wall_s']:.0f} s of training)")
     if out:

@@ -95,6 +95,7 @@ def run(num_envs: int = 64, seconds: float = 1.0, settings: tuple[Setting, ...] 
         sigmas: tuple[float, ...] = SIGMAS, out: str | None = None, command: str = "") -> dict:
     from mjx_chop.bench.train import standard_grip
 
+    origin = provenance(command)
     rows = []
     for s in settings:
         env = TrackingEnv(_config(s))
@@ -114,7 +115,7 @@ def run(num_envs: int = 64, seconds: float = 1.0, settings: tuple[Setting, ...] 
             print(f"{s.name:32s} σ {sigma:.3f} rad: kept {100 * row['kept_share']:5.1f} %  "
                   f"not lost {100 * row['not_lost_share']:5.1f} %  ({wall:.1f} s)", flush=True)
     result = {"rows": rows, "keep_distance_m": KEEP_DISTANCE, "keep_angle_rad": KEEP_ANGLE,
-              "provenance": provenance(command)}
+              "provenance": origin}
     if out:
         write_json(result, out)
     return result

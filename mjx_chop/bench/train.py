@@ -77,6 +77,7 @@ def run(impls: str = "c", out: str | None = None, command: str = "") -> dict:
     ``trainer_over_best_raw`` = that rate ÷ the best raw rate of the run."""
     rows = []
     base = cpu_budget()
+    origin = provenance(command, {"ppo": dataclasses.asdict(base)})
     top: dict = {}
     for impl in impls.split(","):
         env = TrackingEnv(TrackingConfig(impl=impl))
@@ -107,7 +108,7 @@ def run(impls: str = "c", out: str | None = None, command: str = "") -> dict:
     sim_row = backend_rate(ChopsticksEnv(EnvConfig(impl="c")), base.num_envs, base.unroll_length)
     print(f"c: bench-sim scene batch {base.num_envs}: {sim_row['env_steps_per_s']:,.0f} env steps/s", flush=True)
     result = {**top, "rows": rows, "bench_sim_scene": sim_row, "device": jax.devices()[0].device_kind,
-              "provenance": provenance(command, {"ppo": dataclasses.asdict(base)})}
+              "provenance": origin}
     if out:
         write_json(result, out)
     return result

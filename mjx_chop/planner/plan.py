@@ -35,6 +35,7 @@ from mjx_chop.planner.grasp import (EulerGrid, GraspGeometry, ObjectShape, check
 from mjx_chop.planner.reach import GripFrame, reach_features
 from mjx_chop.planner.trajectory import Obstacles, bezier, clearance, plan_path
 from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_axis_angle, rot_z
+from mjx_chop.scene.builder import TABLE_XY
 from mjx_chop.scene.chopsticks import quat_angle, quat_conj, quat_mul, quat_slerp
 
 PHASES = ("approach", "grasp", "relocate", "throw", "release")
@@ -42,7 +43,6 @@ STATUS = ("ok", "no reachable grasp", "target unreachable", "path leaves the arm
           "non-finite result", "path collides")
 GRAVITY = 9.81  # m/s²
 SYMMETRY_YAWS = (0.0, 0.5 * np.pi, np.pi, -0.5 * np.pi)  # candidate copies about the vertical (index 0, 2: half turn)
-TABLE_XY = ((-0.35, 0.55), (-0.45, 0.45))  # table top extent (m), scene/builder.py
 
 
 @dataclasses.dataclass(frozen=True)

@@ -34,6 +34,9 @@ ARM_JOINTS = (
 # sticks pointing forward and down towards the table.
 ARM_KEYFRAME = (0.25, 0.55, 0.0, -0.95, 1.35, 0.25, 0.0)
 STICK_NAMES = ("stick1", "stick2")  # 1 = upper, 2 = lower (SPEC §1)
+TABLE_CENTRE = (0.1, 0.0, -0.02)  # m: table box centre (its top at z = 0)
+TABLE_HALF_SIZE = (0.45, 0.45, 0.02)  # m
+TABLE_XY = tuple((c - h, c + h) for c, h in zip(TABLE_CENTRE[:2], TABLE_HALF_SIZE[:2]))  # top's x, y extent (m)
 STICK_RGBA = ((0.55, 0.33, 0.16, 1.0), (0.75, 0.5, 0.25, 1.0))
 
 
@@ -125,8 +128,8 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
         world.add_geom(
             name="table",
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[0.1, 0.0, -0.02],
-            size=[0.45, 0.45, 0.02],
+            pos=list(TABLE_CENTRE),
+            size=list(TABLE_HALF_SIZE),
             rgba=[0.55, 0.55, 0.6, 1.0],
             contype=0,
             conaffinity=0,
