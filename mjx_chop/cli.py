@@ -80,12 +80,10 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """Build the models, simulate a batch of the standard scene, print the benchmark line, render."""
-    import jax
-    import jax.numpy as jnp
     import numpy as np
 
     import mjx_chop
-    from mjx_chop.bench.sim import random_rollout
+    from mjx_chop.bench.sim import backend_rate
     from mjx_chop.scene import SceneConfig, build, export_mjcf
     from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
     from mjx_chop.sim.render import render_views, save_png
@@ -97,24 +95,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         export_mjcf(SceneConfig(morphology=n), os.path.join(MODELS_DIR, f"scene_{n}.xml"))
     print(f"models: exported {len(_morphologies('all'))} scenes to {MODELS_DIR}/")
     env = ChopsticksEnv(EnvConfig(impl=args.impl))
-    keys = jax.random.split(jax.random.key(args.seed), args.batch)
-    reset = jax.jit(jax.vmap(env.reset))
-    t = time.perf_counter()
-    states = reset(keys)
-    compiled = random_rollout(env, args.batch, args.steps).lower(states, jax.random.key(1)).compile()
-    compile_s = time.perf_counter() - t
-    jax.block_until_ready(compiled(states, jax.random.key(0)))  # warm-up: thread pools, first call
-    t = time.perf_counter()
-    states, (rewards, dones) = compiled(states, jax.random.key(1))
-    jax.block_until_ready(states)
-    run_s = time.perf_counter() - t
-    sps = args.batch * args.steps / run_s
-    print(
-        f"bench: impl={env.impl} batch={args.batch} steps={args.steps} "
-        f"env_steps/s={sps:,.0f} physics_steps/s={sps * env.config.scene.n_substeps:,.0f} "
-        f"compile_s={compile_s:.1f} mean_reward={float(jnp.mean(rewards)):.3f} "
-        f"done_frac={float(jnp.mean(dones[-1])):.2f} finite={bool(np.all(np.isfinite(np.asarray(states.physics.qpos))))}"
-    )
+    r = backend_rate(env, args.batch, args.steps, seed=args.seed)
+    print(f"bench: impl={env.impl} batch={args.batch} steps={args.steps} env_steps/s={r['env_steps_per_s']:,.0f} "
+          f"physics_steps/s={r['physics_steps_per_s']:,.0f} compile_s={r['compile_s']:.1f} "
+          f"mean_reward={r['mean_reward']:.3f} done_frac={r['done_frac']:.2f} finite={r['finite']}")
     m, _ = build(env.config.scene)
     path = save_png(render_views(m, np.asarray(m.key("grip").qpos)), args.out)
     print(f"render: wrote {path}")
@@ -218,8 +202,6 @@ def cmd_pose(args: argparse.Namespace) -> int:
 
 
 def cmd_poses(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from mjx_chop.grip import pose as P
     from mjx_chop.grip.styles import enumerate_styles
     from mjx_chop.sim.render import save_png
@@ -231,33 +213,8 @@ def cmd_poses(args: argparse.Namespace) -> int:
                           "it with the same stem)")
     ik, (spec_red, m_red), m_full = _grip_ik(args.hand)
     styles = enumerate_styles(len(ik.fingers))
-    x = np.stack([ik.default_x(s) for s in styles])
-    result = P.solve_styles(ik, styles, x)
-    images, records = [], []
-    print(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'min free clear mm':>17} "
-          f"{'drift mm s1 s2':>16}  hold search (styles whose sticks drift > {1000 * P.HOLD_BOUND:.0f} mm at default x)")
-    n_held = 0
-    for i, s in enumerate(styles):
-        rec = P.pose_record(ik, s, x[i], result, i)
-        q = [rec["q_rad"][j] for j in ik.kin.joint_names]
-        drift = P.hold_drift(spec_red, m_red, ik.info, P.scene_qpos(m_red, ik, q), s, args.hold)
-        rec["hold_check"] = {"seconds": args.hold, "tip_drift_m": drift.tolist(), "held": bool(drift.max() < P.HOLD_BOUND)}
-        search_text = "-"
-        if drift.max() >= P.HOLD_BOUND and args.search > 1:
-            found = P.hold_search(ik, spec_red, m_red, s, args.search, args.hold)
-            rec["hold_search"] = found
-            d1, d2 = (1000 * v for v in found["drift_m"])
-            search_text = (f"held after {found['tried']} of {found['reached']} reached candidates: drift {d1:.1f} / "
-                           f"{d2:.1f} mm, residual {1000 * found['residual_m']:.2f} mm" if found["held"]
-                           else f"none of {found['tried']} reached candidates held")
-        n_held += rec["hold_check"]["held"] or rec.get("hold_search", {}).get("held", False)
-        records.append(rec)
-        free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]
-        print(f"{str(s):<11} {s.name or '-':<16} {1000 * max(rec['residual_m'].values()):>12.2f} "
-              f"{1000 * max(rec['penetration_m'].values()):>10.2f} "
-              f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}"
-              f"  {search_text}", flush=True)
-        images.append(P.render_pose(m_full, P.scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
+    images, records, n_held = P.check_styles(ik, spec_red, m_red, m_full, styles, args.hold, args.search,
+                                             log=lambda line: print(line, flush=True))
     out = save_png(P.contact_sheet(images, columns=3), args.out)
     write_json({"hand": args.hand, "hold_seconds": args.hold, "hold_bound_m": P.HOLD_BOUND, "poses": records,
                 "provenance": provenance(_command())},
@@ -372,7 +329,7 @@ def cmd_bench_robustness(args: argparse.Namespace) -> int:
 def cmd_tracking_learns(args: argparse.Namespace) -> int:
     from mjx_chop.bench import learning
 
-    learning.run(args.budget, _int_seed(args.seed), args.out, command=_command())
+    learning.run(args.budget, args.seed, args.out, command=_command())
     return 0
 
 
@@ -410,6 +367,14 @@ def _int_seed(seed: str) -> int:
         return int(seed)
     except ValueError:
         raise ConfigError(f"--seed={seed!r} is not an integer") from None
+
+
+def _seed_arg(text: str) -> int:
+    """argparse type of every --seed: an integer (argparse exits 2 with this message otherwise)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed={text!r} is not an integer") from None
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -467,6 +432,12 @@ def cmd_bench_plan(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
+    sub_parser = sub.add_parser
+
+    def add_parser(name: str, **kw):  # every command's --help shows its defaults
+        return sub_parser(name, formatter_class=argparse.ArgumentDefaultsHelpFormatter, **kw)
+
+    sub.add_parser = add_parser
     s = sub.add_parser("models", help="build every morphology; print counts; --export writes MJCF")
     s.add_argument("--morphology", default="all", help="comma list or 'all' (standard, long, large, trifinger)")
     s.add_argument("--json", action="store_true", help="print JSON")
@@ -474,18 +445,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_models)
     s = sub.add_parser("styles", help="the valid gripping styles of a hand (paper §5.2 pruning)")
     s.add_argument("--hand", default="standard", help="morphology: standard, long, large, trifinger")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--json", action="store_true", help="print JSON")
     s.set_defaults(fn=cmd_styles)
     s = sub.add_parser("pose", help="grip-pose IK for one style: JSON + PNG + a hold check")
     s.add_argument("style", help="'1,1,1,2,0', '11120' or a name (standard, forsaken-pinky, ...)")
     s.add_argument("--x", default=None, help="contact positions, m from the stick's rear end, one per touching finger")
-    s.add_argument("--hand", default="standard")
+    s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
     s.add_argument("--hold", type=float, default=2.0, help="seconds of the physical hold check")
-    s.add_argument("--out-dir", default=os.path.join("runs", "poses"))
+    s.add_argument("--out-dir", default=os.path.join("runs", "poses"), help="folder for pose_<hand>_<style>.{json,png}")
     s.set_defaults(fn=cmd_pose)
     s = sub.add_parser("poses", help="IK for every style at default x: contact sheet PNG + JSON + hold drift")
-    s.add_argument("--hand", default="standard")
-    s.add_argument("--hold", type=float, default=2.0)
+    s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
+    s.add_argument("--hold", type=float, default=2.0, help="seconds of the passive hold check")
     s.add_argument("--search", type=int, default=17,
                    help="IK candidates near default x tried when a style's default pose drops a stick (1: none; "
                         "17 reuses the all-styles IK compile)")
@@ -493,24 +464,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a .png file: the contact sheet (the JSON goes beside it, same stem)")
     s.set_defaults(fn=cmd_poses)
     s = sub.add_parser("keyframes", help="ship the grip IK pose that the scene keyframe starts from")
-    s.add_argument("--hand", default="standard")
-    s.add_argument("--style", default="standard")
+    s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
+    s.add_argument("--style", default="standard", help="the style whose IK grip becomes the keyframe")
     s.set_defaults(fn=cmd_keyframes)
     s = sub.add_parser("bench-ik", help="IK for all styles × candidates in one call vs one at a time")
-    s.add_argument("--hand", default="standard")
-    s.add_argument("--candidates", type=int, default=16)
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_ik.json"))
+    s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
+    s.add_argument("--candidates", type=int, default=16, help="random contact candidates per style")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_ik.json"), help="JSON file")
     s.set_defaults(fn=cmd_bench_ik)
     s = sub.add_parser("render", help="render the grip keyframe to a PNG")
-    s.add_argument("--morphology", default="standard")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_standard.png"))
+    s.add_argument("--morphology", default="standard", help="hand morphology")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_standard.png"), help="PNG file")
     s.set_defaults(fn=cmd_render)
     s = sub.add_parser("demo", help="models, a simulated batch, the benchmark line and a PNG")
     s.add_argument("--impl", default=None, help="jax, warp or c (default: c on CPU, jax on GPU)")
-    s.add_argument("--batch", type=int, default=64)
+    s.add_argument("--batch", type=int, default=64, help="envs in the batch")
     s.add_argument("--steps", type=int, default=100, help="control steps (100 Hz)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "demo_grip.png"))
+    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "demo_grip.png"), help="PNG file")
     s.set_defaults(fn=cmd_demo)
     for name, helptext in (("grip", "optimize one style's grip: BO over x, PPO evaluations (paper Alg. 1)"),
                            ("grip-all", "every style (or --styles), then the comparison plot")):
@@ -520,26 +491,26 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             s.add_argument("--styles", default=None, help="';'-separated styles (default: all 17)")
         s.add_argument("--budget", default="cpu", help="cpu (minutes here) or paper (SPEC §5, for a GPU)")
-        s.add_argument("--seed", default="0", help="integer seed")
+        s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
         s.add_argument("--evals", type=int, default=None, help="BO evaluations (default 10)")
         s.add_argument("--batch", type=int, default=1, help="candidates trained together per BO round")
         s.add_argument("--epochs", type=int, default=None, help="override the budget's PPO epochs")
         s.add_argument("--impl", default=None, help="physics backend: c, jax or warp (default: c on CPU)")
-        s.add_argument("--out", default=os.path.join("runs", "grip"))
+        s.add_argument("--out", default=os.path.join("runs", "grip"), help="run folder (one sub-folder per style)")
         s.add_argument("--overwrite", action="store_true", help="replace an existing run instead of resuming")
         s.set_defaults(fn=cmd_grip if name == "grip" else cmd_grip_all)
     s = sub.add_parser("bench-train", help="trainer samples/s vs raw env steps/s at the same batch")
     s.add_argument("--impl", default="c", help="comma list of backends")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_train.json"))
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_train.json"), help="JSON file")
     s.set_defaults(fn=cmd_bench_train)
     s = sub.add_parser("bench-robustness", help="share of held grips that keep the sticks vs PD-target noise σ")
     s.add_argument("--envs", type=int, default=64, help="sims per setting and σ")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_robustness.json"))
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_robustness.json"), help="JSON file")
     s.set_defaults(fn=cmd_bench_robustness)
     s = sub.add_parser("tracking-learns", help="train the tracking PPO on the standard grip; trained vs zero-action score")
     s.add_argument("--budget", default="cpu", help="cpu or paper")
-    s.add_argument("--seed", default="0", help="integer seed")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "tracking_learns.json"))
+    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "tracking_learns.json"), help="JSON file (the curve PNG goes beside it)")
     s.set_defaults(fn=cmd_tracking_learns)
     s = sub.add_parser("plan", help="plan a relocation (random, given, a --sequence, or a --throw)")
     s.add_argument("--object", choices=("sphere", "capsule", "box"), help="object type (default: random)")
@@ -551,25 +522,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--throw", action="store_true", help="throw the object to the target")
     s.add_argument("--sequence", type=int, default=1, help="number of consecutive relocations")
     s.add_argument("--budget", default="fast", help="fast (real time) or fine")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
     s.add_argument("--repeat", type=int, default=20, help="timed calls per plan for the latency")
-    s.add_argument("--no-render", action="store_true")
+    s.add_argument("--no-render", action="store_true", help="skip the playback pictures")
     s.add_argument("--no-breakdown", action="store_true", help="skip the per-stage latency (3 more compiles)")
     s.add_argument("--gif", action="store_true", help="also write a playback GIF")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "plan"))
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "plan"), help="folder for plan_NN.{npz,json,png}")
     s.set_defaults(fn=cmd_plan)
     s = sub.add_parser("planner-data", help="PSO grasp labels and arm-IK reachability labels (deterministic)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "planner"))
+    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "planner"), help="folder for the label datasets")
     s.set_defaults(fn=cmd_planner_data)
     s = sub.add_parser("planner-train", help="train both grasping-model networks; writes the shipped weights")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--data", default=os.path.join(RESULTS_DIR, "planner"))
+    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
+    s.add_argument("--data", default=os.path.join(RESULTS_DIR, "planner"), help="folder with the label datasets")
     s.set_defaults(fn=cmd_planner_train)
     s = sub.add_parser("bench-plan", help="planner latency p50/p95, stages, compile, vs a numpy/scipy baseline")
-    s.add_argument("--queries", type=int, default=20)
-    s.add_argument("--budget", default="fast")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_plan.json"))
+    s.add_argument("--queries", type=int, default=20, help="random planning queries")
+    s.add_argument("--budget", default="fast", help="planner budget: fast or fine")
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_plan.json"), help="JSON file")
     s.set_defaults(fn=cmd_bench_plan)
     s = sub.add_parser("sweep", help="contact-parameter sweep: K settings × S seeds trained as one program")
     s.add_argument("--param", required=True, help="solimp, impratio, friction, solref or noslip")
@@ -591,7 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_sim.json"))
+    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_sim.json"), help="JSON file")
     s.set_defaults(fn=cmd_bench_sim)
     return p
 

@@ -56,3 +56,37 @@ def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
+
+
+def save_figure(fig: Any, path: str, dpi: int = 110) -> str:
+    """A matplotlib figure as PNG, written atomically; the figure is closed."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def save_image(path: str, image: Any) -> str:
+    """An (H, W, 3) uint8 image as PNG, written atomically."""
+    import io
+
+    import imageio.v2 as imageio
+
+    buf = io.BytesIO()
+    imageio.imwrite(buf, image, format="png")
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def save_gif(path: str, frames: Any, frame_s: float) -> str:
+    """Frames (each (H, W, 3) uint8) as a looping GIF, ``frame_s`` seconds each, written atomically."""
+    import io
+
+    import imageio.v2 as imageio
+
+    buf = io.BytesIO()
+    imageio.mimsave(buf, list(frames), format="GIF", duration=frame_s, loop=0)
+    return atomic_write_bytes(path, buf.getvalue())

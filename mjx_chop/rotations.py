@@ -1,7 +1,6 @@
-"""Rotation matrices, Euler angles and the 6-D rotation feature, in JAX (pure, vmappable).
-
-Quaternions are (w, x, y, z) and live in ``mjx_chop.scene.chopsticks``; this module holds the
-matrix side shared by the hand and arm kinematics and the planner.
+"""Rotations in JAX (pure, vmappable), the one home for rotation math: matrices, Euler angles,
+the 6-D rotation feature and quaternions (w, x, y, z), shared by the hand and arm kinematics,
+the chopsticks description, the tasks and the planner.
 """
 from __future__ import annotations
 
@@ -83,3 +82,59 @@ def mat_to_quat(r: jax.Array) -> jax.Array:
 def rot6d(r: jax.Array) -> jax.Array:
     """The 6-D rotation feature (first two columns of R, Zhou et al. 2019), (..., 6)."""
     return jnp.concatenate([r[..., :, 0], r[..., :, 1]], axis=-1)
+
+
+# ---------------------------------------------------------------- quaternions (w, x, y, z)
+def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Hamilton product a ⊗ b, shapes (..., 4)."""
+    aw, ax, ay, az = jnp.moveaxis(a, -1, 0)
+    bw, bx, by, bz = jnp.moveaxis(b, -1, 0)
+    return jnp.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], axis=-1)
+
+
+def quat_conj(q: jax.Array) -> jax.Array:
+    return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+
+
+def quat_rotate(q: jax.Array, v: jax.Array) -> jax.Array:
+    """Rotate vectors v (..., 3) by unit quaternions q (..., 4)."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * jnp.cross(u, v)
+    return v + w * t + jnp.cross(u, t)
+
+
+def quat_from_axis_angle(axis: jax.Array, angle: jax.Array) -> jax.Array:
+    """Quaternion of a rotation by ``angle`` (rad, (...)) about unit ``axis`` (..., 3)."""
+    half = 0.5 * jnp.asarray(angle)[..., None]
+    return jnp.concatenate([jnp.cos(half), jnp.sin(half) * axis], axis=-1)
+
+
+def quat_angle(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Θ(a, b): the absolute rotation angle (rad, in [0, π]) between two orientations."""
+    dot = jnp.abs(jnp.sum(a * b, axis=-1))
+    return 2.0 * jnp.arccos(jnp.clip(dot, 0.0, 1.0))
+
+
+def quat_x_axis(q: jax.Array) -> jax.Array:
+    """The body x axis (..., 3) of orientation q (..., 4)."""
+    return quat_rotate(q, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], q.dtype), q.shape[:-1] + (3,)))
+
+
+def quat_slerp(a: jax.Array, b: jax.Array, t: jax.Array) -> jax.Array:
+    """Spherical interpolation from a to b at t ∈ [0, 1] (shortest arc)."""
+    dot = jnp.sum(a * b, axis=-1, keepdims=True)
+    b = jnp.where(dot < 0, -b, b)
+    dot = jnp.abs(dot)
+    theta = jnp.arccos(jnp.clip(dot, -1.0, 1.0))
+    t = jnp.asarray(t)[..., None]
+    small = theta < 1e-4
+    s = jnp.where(small, 1.0, jnp.sin(theta))
+    wa = jnp.where(small, 1.0 - t, jnp.sin((1.0 - t) * theta) / s)
+    wb = jnp.where(small, t, jnp.sin(t * theta) / s)
+    q = wa * a + wb * b
+    return q / jnp.linalg.norm(q, axis=-1, keepdims=True)

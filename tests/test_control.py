@@ -12,7 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_chop.scene.chopsticks import ChopsticksKinematics, quat_from_axis_angle, quat_mul, quat_slerp
+from mjx_chop.scene.chopsticks import ChopsticksKinematics
+
+from mjx_chop.rotations import quat_from_axis_angle, quat_mul, quat_slerp
 from mjx_chop.control.ppo import PPOConfig, make_train
 from mjx_chop.control.tracking import BraxTrackingEnv, TrackingConfig, TrackingEnv
 from mjx_chop.errors import ConfigError

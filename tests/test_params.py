@@ -2,7 +2,6 @@
 and the native batch's determinism at 1 and 2 threads (reduced scene)."""
 from __future__ import annotations
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp

@@ -273,12 +273,12 @@ def test_bad_queries_are_refused_or_reported(planner, start) -> None:
 def test_same_key_same_plan_and_one_compile(planner, start) -> None:
     q1 = _query(planner, start)
     q2 = _query(planner, start, shape=make_shape("capsule", (0.007, 0.03)), at=(0.08, 0.0), target=(0.0, 0.12))
-    a = planner.plan(q1, jax.random.PRNGKey(5))
-    b = planner.plan(q1, jax.random.PRNGKey(5))
+    a = planner.plan(q1, jax.random.key(5))
+    b = planner.plan(q1, jax.random.key(5))
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     before = planner.plan_jitted._cache_size()
-    planner.plan(q2, jax.random.PRNGKey(6))
+    planner.plan(q2, jax.random.key(6))
     assert planner.plan_jitted._cache_size() == before
 
 

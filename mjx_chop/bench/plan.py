@@ -28,7 +28,7 @@ def obstacle_beside(xy, tgt) -> list[float]:
 def run(n_queries: int, out: str, budget: str = "fast", n_baseline: int = 5, repeat: int = 5) -> dict:
     planner = Planner.from_shipped(BUDGETS[budget])
     stick_pos, stick_quat, arm_q = start_state(planner)
-    key = jax.random.PRNGKey(123)
+    key = jax.random.key(123)
     queries = [make_query(s, xy, yaw, tgt, stick_pos, stick_quat, arm_q,
                           obstacle_centres=[obstacle_beside(xy, tgt)], obstacle_radii=[OBSTACLE_RADIUS])
                for s, xy, yaw, tgt in random_queries(key, n_queries)]

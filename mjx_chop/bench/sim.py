@@ -58,7 +58,8 @@ def random_rollout(env: ChopsticksEnv, batch: int, n_ctrl_steps: int, action_sca
 
 
 def backend_rate(env: ChopsticksEnv, batch: int, n_ctrl_steps: int, seed: int = 0) -> dict[str, float]:
-    """Env steps/s of ``jit(vmap(step))`` scanned over ``n_ctrl_steps``; compile time separately."""
+    """Env steps/s of ``jit(vmap(step))`` scanned over ``n_ctrl_steps``; compile time separately;
+    the timed rollout's mean reward and share of envs done at its end."""
     keys = jax.random.split(jax.random.key(seed), batch)
     states = jax.jit(jax.vmap(env.reset))(keys)
     t = time.perf_counter()
@@ -67,7 +68,7 @@ def backend_rate(env: ChopsticksEnv, batch: int, n_ctrl_steps: int, seed: int = 
     out, _ = compiled(states, jax.random.key(2))
     jax.block_until_ready(out)  # first run (thread pools, caches)
     t = time.perf_counter()
-    out, _ = compiled(out, jax.random.key(3))
+    out, (rewards, dones) = compiled(out, jax.random.key(3))
     jax.block_until_ready(out)
     run_s = time.perf_counter() - t
     env_sps = batch * n_ctrl_steps / run_s
@@ -77,6 +78,8 @@ def backend_rate(env: ChopsticksEnv, batch: int, n_ctrl_steps: int, seed: int = 
         "physics_steps_per_s": env_sps * env.config.scene.n_substeps,
         "compile_s": compile_s,
         "finite": bool(np.all(np.isfinite(np.asarray(out.physics.qpos)))),
+        "mean_reward": float(jnp.mean(rewards)),
+        "done_frac": float(jnp.mean(dones[-1])),
     }
 
 

@@ -13,7 +13,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mjx_chop.control.ppo import cpu_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 from brax.envs.base import Env as BraxEnv, State
 
-from mjx_chop.scene.chopsticks import quat_conj, quat_rotate, quat_x_axis
+from mjx_chop.rotations import quat_conj, quat_rotate, quat_x_axis
 from mjx_chop.grip.maneuvers import DEFAULT_MANEUVERS, Maneuver
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, closest_on_segment

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 import optax
 
+from mjx_chop.barrier import clog as barrier_clog
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, capsule_distance, closest_on_segment
 from mjx_chop.grip.styles import Style
@@ -66,11 +67,9 @@ SIDE_NORMALS = {
 
 
 def clog(z: jax.Array, z0: float) -> jax.Array:
-    """Clamped log barrier −(z − z0)²/z · ln(z/z0) on (0, z0), 0 above z0; below 0 a steep
-    quadratic continues it so that a penetrating start still has a finite, useful gradient."""
-    zc = jnp.maximum(z, 1e-5)
-    barrier = jnp.where(z < z0, -((zc - z0) ** 2) / zc * jnp.log(zc / z0), 0.0)
-    return barrier + PENETRATION_WEIGHT * jnp.minimum(z, 0.0) ** 2
+    """The clamped log barrier on a clearance z (m); below 0 (penetration) a steep quadratic
+    (``PENETRATION_WEIGHT``) continues it so a penetrating start has a finite, useful gradient."""
+    return barrier_clog(z, z0, floor=1e-5, below_start=0.0, below_weight=PENETRATION_WEIGHT)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_chop.grip.ik import GripIK, IKResult, StyleArrays
-from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat, quat_x_axis
+from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat
+from mjx_chop.rotations import quat_x_axis
 
 OPENING_PHI = 0.14  # rad: the largest opening of the default maneuvers
 

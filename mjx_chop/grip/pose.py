@@ -165,3 +165,37 @@ def hold_search(ik: GripIK, spec: mujoco.MjSpec, m: mujoco.MjModel, style: Style
     return {"held": bool(drift.max() < bound), "x_m": {ik.fingers[k]: float(xs[i, k]) for k in np.flatnonzero(touching)},
             "drift_m": drift.tolist(), "residual_m": float(residual[i]), "tried": tried, "reached": int(reached.sum()),
             "q_rad": {j: float(v) for j, v in zip(ik.kin.joint_names, res.q[i])}}
+
+
+def check_styles(ik, spec_red, m_red, m_full, styles, hold: float, search: int, log=print):
+    """IK at default x for every style, the passive hold check (``hold`` s in the reduced scene)
+    and, for a style that drops a stick, the hold search over ``search`` nearby candidates.
+    Logs one table row per style; returns (240×240 images, pose records, number that hold)."""
+    x = np.stack([ik.default_x(s) for s in styles])
+    result = solve_styles(ik, styles, x)
+    images, records = [], []
+    log(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'min free clear mm':>17} "
+        f"{'drift mm s1 s2':>16}  hold search (styles whose sticks drift > {1000 * HOLD_BOUND:.0f} mm at default x)")
+    n_held = 0
+    for i, s in enumerate(styles):
+        rec = pose_record(ik, s, x[i], result, i)
+        q = [rec["q_rad"][j] for j in ik.kin.joint_names]
+        drift = hold_drift(spec_red, m_red, ik.info, scene_qpos(m_red, ik, q), s, hold)
+        rec["hold_check"] = {"seconds": hold, "tip_drift_m": drift.tolist(), "held": bool(drift.max() < HOLD_BOUND)}
+        search_text = "-"
+        if drift.max() >= HOLD_BOUND and search > 1:
+            found = hold_search(ik, spec_red, m_red, s, search, hold)
+            rec["hold_search"] = found
+            d1, d2 = (1000 * v for v in found["drift_m"])
+            search_text = (f"held after {found['tried']} of {found['reached']} reached candidates: drift {d1:.1f} / "
+                           f"{d2:.1f} mm, residual {1000 * found['residual_m']:.2f} mm" if found["held"]
+                           else f"none of {found['tried']} reached candidates held")
+        n_held += rec["hold_check"]["held"] or rec.get("hold_search", {}).get("held", False)
+        records.append(rec)
+        free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]
+        log(f"{str(s):<11} {s.name or '-':<16} {1000 * max(rec['residual_m'].values()):>12.2f} "
+            f"{1000 * max(rec['penetration_m'].values()):>10.2f} "
+            f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}"
+            f"  {search_text}")
+        images.append(render_pose(m_full, scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
+    return images, records, n_held

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import os
 import shutil
@@ -20,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, write_json
+from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, save_figure, save_gif, write_json
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
 from mjx_chop.errors import ConfigError
@@ -305,15 +306,12 @@ def plot_learning_curves(history: list[dict], path: str, title: str = "", sample
     b.set_title("Bayesian optimization")
     b.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], every: int = 2,
                        width: int = 320, height: int = 240) -> str:
     """Playback of (M, T, nq) rollouts, one maneuver after the other, as a GIF."""
-    import imageio.v2 as imageio
     import mujoco
 
     from mjx_chop.grip.pose import stamp_label
@@ -331,8 +329,7 @@ def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], e
                 cam.distance, cam.azimuth, cam.elevation = 0.55, 135.0, -20.0
                 r.update_scene(d, cam)
                 frames.append(stamp_label(r.render(), f"{label} t={t / 100:.2f}s"))
-    imageio.mimsave(path, frames, duration=every / 100 * 2, loop=0)
-    return path
+    return save_gif(path, frames, every / 100 * 2)
 
 
 def compare_styles(results: dict[str, list[dict]], path_png: str, path_csv: str, samples_per_epoch: int) -> list[tuple]:
@@ -357,11 +354,11 @@ def compare_styles(results: dict[str, list[dict]], path_png: str, path_csv: str,
     ax.set_title("Training curves of the best grip per style")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(path_png, dpi=100)
-    plt.close(fig)
-    with open(path_csv, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["style", "best_score", "normalized"])
-        for r in rows:
-            w.writerow([r[0], f"{r[1]:.6f}", f"{r[2]:.4f}"])
+    save_figure(fig, path_png, dpi=100)
+    text = io.StringIO()
+    w = csv.writer(text)
+    w.writerow(["style", "best_score", "normalized"])
+    for r in rows:
+        w.writerow([r[0], f"{r[1]:.6f}", f"{r[2]:.4f}"])
+    atomic_write_text(path_csv, text.getvalue())
     return rows

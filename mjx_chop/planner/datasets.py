@@ -70,7 +70,7 @@ def label_poses(key: jax.Array, n: int, frame: GripFrame) -> dict[str, np.ndarra
 def make_data(cfg: PlannerDataConfig = PlannerDataConfig(), out_dir: str = DEFAULT_OUT) -> dict[str, float]:
     """Generate and save both label sets; returns timings (s) and the reachable fraction."""
     geom, frame = grasp_setup(cfg.morphology)
-    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), 4)
+    keys = jax.random.split(jax.random.key(cfg.seed), 4)
     t0 = time.perf_counter()
     train_obj = label_objects(keys[0], cfg.n_objects, geom, cfg)
     held_obj = label_objects(keys[1], cfg.n_heldout_objects, geom, cfg)
@@ -120,7 +120,7 @@ def train_networks(cfg: PlannerDataConfig = PlannerDataConfig(), data_dir: str =
     g_held = _load_npz(os.path.join(data_dir, "grasp_labels.npz"), "heldout")
     r_train = _load_npz(os.path.join(data_dir, "reach_labels.npz"), "train")
     r_held = _load_npz(os.path.join(data_dir, "reach_labels.npz"), "heldout")
-    key_c, key_r = jax.random.split(jax.random.PRNGKey(cfg.seed + 1))
+    key_c, key_r = jax.random.split(jax.random.key(cfg.seed + 1))
 
     def shapes(d):
         return ObjectShape(jnp.asarray(d["kind"]), jnp.asarray(d["sizes"]))

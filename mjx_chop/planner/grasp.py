@@ -30,7 +30,8 @@ import numpy as np
 
 from mjx_chop.errors import ConfigError
 from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat
-from mjx_chop.scene.chopsticks import ChopsticksKinematics, quat_angle
+from mjx_chop.scene.chopsticks import ChopsticksKinematics
+from mjx_chop.rotations import quat_angle
 from mjx_chop.scene.config import OBJECT_SIZE_RANGES, OBJECT_TYPES, ObjectSpec
 
 KINDS = OBJECT_TYPES  # index = ObjectShape.kind

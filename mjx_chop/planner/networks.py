@@ -133,7 +133,7 @@ def load(spec: NetSpec, path: str) -> Any:
     """Params from ``path``; a missing, corrupt or mismatching file is refused with the reason."""
     if not os.path.exists(path):
         raise ConfigError(f"weights {path!r} not found; run `make planner-train` to create them")
-    template = spec.init(jax.random.PRNGKey(0))
+    template = spec.init(jax.random.key(0))
     try:
         with open(path, "rb") as f:
             raw = serialization.msgpack_restore(f.read())

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from mjx_chop.errors import ConfigError
-from mjx_chop.io import provenance, write_json
+from mjx_chop.io import provenance, save_gif, write_json
 from mjx_chop.planner.grasp import KINDS
 from mjx_chop.planner.plan import PHASES, STATUS, PlannerConfig, PlanQuery, PlanResult, Trajectory
 
@@ -123,7 +123,6 @@ def render_plan(traj: dict[str, np.ndarray], renderer: PlanRenderer, png_path: s
                 n_frames: int = 6) -> list[str]:
     """``n_frames`` playback frames evenly spaced in time, in two rows (PNG), and optionally a GIF
     of the whole plan at 25 fps."""
-    import imageio.v2 as imageio
 
     from mjx_chop.sim.render import save_png
 
@@ -136,8 +135,5 @@ def render_plan(traj: dict[str, np.ndarray], renderer: PlanRenderer, png_path: s
     out = [save_png(strip, png_path)]
     if gif_path:
         frames = renderer.frames(traj, list(range(0, n, 4)), width=320, height=240)
-        tmp = gif_path + ".tmp.gif"
-        imageio.mimsave(tmp, frames, duration=0.04, loop=0)
-        os.replace(tmp, gif_path)
-        out.append(gif_path)
+        out.append(save_gif(gif_path, frames, 0.04))
     return out

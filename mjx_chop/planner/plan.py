@@ -36,7 +36,7 @@ from mjx_chop.planner.reach import GripFrame, reach_features
 from mjx_chop.planner.trajectory import Obstacles, bezier, clearance, plan_path
 from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_axis_angle, rot_z
 from mjx_chop.scene.builder import TABLE_XY
-from mjx_chop.scene.chopsticks import quat_angle, quat_conj, quat_mul, quat_slerp
+from mjx_chop.rotations import quat_angle, quat_conj, quat_mul, quat_slerp
 
 PHASES = ("approach", "grasp", "relocate", "throw", "release")
 STATUS = ("ok", "no reachable grasp", "target unreachable", "path leaves the arm's reach", "trajectory too long",
@@ -493,7 +493,7 @@ class Planner:
     def plan(self, query: PlanQuery, key: jax.Array | None = None, throw: bool = False) -> PlanResult:
         """Plan one query (validated first); the result's ``status`` says whether it is usable."""
         validate_query(query, throw)
-        key = jax.random.PRNGKey(0) if key is None else key
+        key = jax.random.key(0) if key is None else key
         return self.plan_jitted(self.params, query, key, throw=throw)
 
 

@@ -94,7 +94,7 @@ def run_plan(*, object_type: str | None, sizes: tuple[float, ...] | None, at: tu
         raise unknown("planner budget", budget, BUDGETS)
     if sequence < 1:
         raise ConfigError(f"--sequence {sequence}: must be ≥ 1")
-    key = jax.random.PRNGKey(seed)
+    key = jax.random.key(seed)
     given = object_type is not None or at is not None or target is not None
     if given:
         if object_type is None or sizes is None or at is None or target is None:

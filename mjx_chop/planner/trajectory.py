@@ -16,16 +16,14 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from mjx_chop.scene.chopsticks import quat_rotate, quat_slerp
+from mjx_chop.barrier import clog as barrier_clog
+from mjx_chop.rotations import quat_rotate, quat_slerp
 
 
 def clog(z: jax.Array, z0: float) -> jax.Array:
-    """Clamped log barrier −(z − z0)² / z · ln(z / z0) for 0 < z < z0, 0 above; continued by a
-    steep quadratic below 1e-4·z0 so a penetrating start still has a gradient."""
-    zc = jnp.clip(z, 1e-4 * z0, z0)  # clipped above too: an infinite clearance must not make NaN gradients
-    barrier = jnp.where(z < z0, -((zc - z0) ** 2) / zc * jnp.log(zc / z0), 0.0)
-    zq = jnp.minimum(z, 1e-4 * z0)
-    return barrier + 1e3 * (1e-4 * z0 - zq) ** 2 / z0 ** 2
+    """The clamped log barrier on a clearance z (m), continued by a steep quadratic below
+    1e-4·z0 (scaled by 1/z0² so it matches the barrier's size whatever the margin)."""
+    return barrier_clog(z, z0, floor=1e-4 * z0, below_start=1e-4 * z0, below_weight=1e3 / z0 ** 2)
 
 
 def bezier(control: jax.Array, t: jax.Array) -> jax.Array:

@@ -1,4 +1,4 @@
-"""Quaternion helpers and the 7-DoF chopsticks description (paper §6, SPEC §1).
+"""The 7-DoF chopsticks description (paper §6, SPEC §1); quaternion math is in ``mjx_chop.rotations``.
 
 Quaternions are (w, x, y, z), unit norm. A stick's body frame has its origin at the stick's
 centre and its x axis along the stick, rear → tip (as the scene builds them).
@@ -16,62 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_chop.rotations import quat_conj, quat_from_axis_angle, quat_mul, quat_rotate, quat_x_axis
 from mjx_chop.scene.layout import StickLayout
-
-
-def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Hamilton product a ⊗ b, shapes (..., 4)."""
-    aw, ax, ay, az = jnp.moveaxis(a, -1, 0)
-    bw, bx, by, bz = jnp.moveaxis(b, -1, 0)
-    return jnp.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
-
-
-def quat_conj(q: jax.Array) -> jax.Array:
-    return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
-
-
-def quat_rotate(q: jax.Array, v: jax.Array) -> jax.Array:
-    """Rotate vectors v (..., 3) by unit quaternions q (..., 4)."""
-    w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * jnp.cross(u, v)
-    return v + w * t + jnp.cross(u, t)
-
-
-def quat_from_axis_angle(axis: jax.Array, angle: jax.Array) -> jax.Array:
-    """Quaternion of a rotation by ``angle`` (rad, (...)) about unit ``axis`` (..., 3)."""
-    half = 0.5 * jnp.asarray(angle)[..., None]
-    return jnp.concatenate([jnp.cos(half), jnp.sin(half) * axis], axis=-1)
-
-
-def quat_angle(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Θ(a, b): the absolute rotation angle (rad, in [0, π]) between two orientations."""
-    dot = jnp.abs(jnp.sum(a * b, axis=-1))
-    return 2.0 * jnp.arccos(jnp.clip(dot, 0.0, 1.0))
-
-
-def quat_x_axis(q: jax.Array) -> jax.Array:
-    """The body x axis (..., 3) of orientation q (..., 4)."""
-    return quat_rotate(q, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], q.dtype), q.shape[:-1] + (3,)))
-
-
-def quat_slerp(a: jax.Array, b: jax.Array, t: jax.Array) -> jax.Array:
-    """Spherical interpolation from a to b at t ∈ [0, 1] (shortest arc)."""
-    dot = jnp.sum(a * b, axis=-1, keepdims=True)
-    b = jnp.where(dot < 0, -b, b)
-    dot = jnp.abs(dot)
-    theta = jnp.arccos(jnp.clip(dot, -1.0, 1.0))
-    t = jnp.asarray(t)[..., None]
-    small = theta < 1e-4
-    s = jnp.where(small, 1.0, jnp.sin(theta))
-    wa = jnp.where(small, 1.0 - t, jnp.sin((1.0 - t) * theta) / s)
-    wb = jnp.where(small, t, jnp.sin(t * theta) / s)
-    q = wa * a + wb * b
-    return q / jnp.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def frame_quat(x_axis: np.ndarray, up_hint: np.ndarray) -> np.ndarray:

@@ -26,7 +26,7 @@ from flax import struct
 from mjx_chop.errors import ConfigError
 from mjx_chop.scene import SceneConfig, build
 from mjx_chop.scene.builder import STICK_NAMES
-from mjx_chop.scene.chopsticks import quat_x_axis
+from mjx_chop.rotations import quat_x_axis
 from mjx_chop.sim.backends import Backend, Physics, default_impl, make_backend
 from mjx_chop.sim.params import PhysicsParams
 

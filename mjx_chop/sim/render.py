@@ -1,9 +1,6 @@
 """Offscreen rendering (``MUJOCO_GL=egl`` by default, set when ``mjx_chop`` is imported)."""
 from __future__ import annotations
 
-import os
-
-import imageio.v2 as imageio
 import mujoco
 import numpy as np
 
@@ -27,7 +24,7 @@ def render_views(model: mujoco.MjModel, qpos: np.ndarray, width: int = 480, heig
 
 
 def save_png(image: np.ndarray, path: str) -> str:
-    """Write ``image`` to ``path`` (folders created); returns the path."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    imageio.imwrite(path, image)
-    return path
+    """Write ``image`` to ``path`` as PNG, atomically (folders created); returns the path."""
+    from mjx_chop.io import save_image
+
+    return save_image(path, image)
