@@ -41,6 +41,7 @@ from mjx_chop.rotations import quat_angle, quat_conj, quat_mul, quat_slerp
 PHASES = ("approach", "grasp", "relocate", "throw", "release")
 STATUS = ("ok", "no reachable grasp", "target unreachable", "path leaves the arm's reach", "trajectory too long",
           "non-finite result", "path collides")
+STATUS_CODE = {name: code for code, name in enumerate(STATUS)}  # PlanResult.status ↔ its message
 GRAVITY = 9.81  # m/s²
 SYMMETRY_YAWS = (0.0, 0.5 * np.pi, np.pi, -0.5 * np.pi)  # candidate copies about the vertical (index 0, 2: half turn)
 
@@ -470,7 +471,9 @@ class Planner:
         status = jnp.select(
             [~jnp.any(cand["grasp_ok"]), ~jnp.any(usable), n_steps > cfg.max_steps, ~finite, ~all_reach,
              jnp.any(paths.min_clearance < 0.0)],
-            [1, 2, 4, 5, 3, 6], 0).astype(jnp.int32)
+            [STATUS_CODE[s] for s in ("no reachable grasp", "target unreachable", "trajectory too long",
+                                      "non-finite result", "path leaves the arm's reach", "path collides")],
+            STATUS_CODE["ok"]).astype(jnp.int32)
         traj = Trajectory(time=time, arm_q=arm_q, arm_reachable=arm_ok, stick_pos=stick_pos, stick_quat=stick_quat,
                           phi=phi, object_pos=object_pos, object_quat=object_quat, object_vel=object_vel,
                           phase=phase.astype(jnp.int32), contact=contact, n_steps=jnp.minimum(n_steps, cfg.max_steps))

@@ -12,7 +12,7 @@ import numpy as np
 
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.planner.grasp import KINDS, ObjectShape, make_shape, sample_shapes
-from mjx_chop.planner.plan import BUDGETS, STATUS, Planner, PlanQuery, PlanResult, make_query, validate_query
+from mjx_chop.planner.plan import BUDGETS, STATUS, STATUS_CODE, Planner, PlanQuery, PlanResult, make_query, validate_query
 from mjx_chop.rotations import mat_to_quat
 
 # Random objects and targets are drawn from this part of the table (m), which the arm reaches
@@ -120,7 +120,7 @@ def run_plan(*, object_type: str | None, sizes: tuple[float, ...] | None, at: tu
                    "first_call_s_incl_compile": total["first_call_ms"] / 1e3,
                    **{f"{k}_p50_ms": v["p50_ms"] for k, v in stages.items()}}
         summaries.append(_report(i, result, query, planner, throw, budget, latency, out_dir, render, gif))
-        if int(result.status) == 0:  # the next plan starts where this one ended
+        if int(result.status) == STATUS_CODE["ok"]:  # the next plan starts where this one ended
             n = int(result.trajectory.n_steps) - 1
             stick_pos = result.trajectory.stick_pos[n, 1]
             stick_quat = result.trajectory.stick_quat[n, 1]
