@@ -48,7 +48,9 @@ def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
 
     return {
         "commit": git("rev-parse", "HEAD"),
-        "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        # uncommitted changes to tracked files other than results (a chain of benches rewrites
+        # experiments/results/ as it goes; that is not a change to the code that ran)
+        "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!experiments/results")),
         "command": command or " ".join(sys.argv),
         "config": config,
         "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "jax": jax.__version__},
