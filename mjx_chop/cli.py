@@ -429,6 +429,15 @@ def cmd_bench_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simple(sub, name: str, text: str, fn, *options: tuple) -> argparse.ArgumentParser:
+    """A command whose options are given as (flags, add_argument keywords) pairs."""
+    s = sub.add_parser(name, help=text)
+    for flags, kw in options:
+        s.add_argument(*flags, **kw)
+    s.set_defaults(fn=fn)
+    return s
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -443,10 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print JSON")
     s.add_argument("--export", metavar="DIR", help="write scene_<morphology>.xml files here")
     s.set_defaults(fn=cmd_models)
-    s = sub.add_parser("styles", help="the valid gripping styles of a hand (paper §5.2 pruning)")
-    s.add_argument("--hand", default="standard", help="morphology: standard, long, large, trifinger")
-    s.add_argument("--json", action="store_true", help="print JSON")
-    s.set_defaults(fn=cmd_styles)
+    hand = (("--hand",), {"default": "standard", "help": "hand morphology: standard, long, large, trifinger"})
+    _simple(sub, "styles", "the valid gripping styles of a hand (paper §5.2 pruning)", cmd_styles, hand,
+            (("--json",), {"action": "store_true", "help": "print JSON"}))
     s = sub.add_parser("pose", help="grip-pose IK for one style: JSON + PNG + a hold check")
     s.add_argument("style", help="'1,1,1,2,0', '11120' or a name (standard, forsaken-pinky, ...)")
     s.add_argument("--x", default=None, help="contact positions, m from the stick's rear end, one per touching finger")
@@ -463,19 +471,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "poses_standard.png"),
                    help="a .png file: the contact sheet (the JSON goes beside it, same stem)")
     s.set_defaults(fn=cmd_poses)
-    s = sub.add_parser("keyframes", help="ship the grip IK pose that the scene keyframe starts from")
-    s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
-    s.add_argument("--style", default="standard", help="the style whose IK grip becomes the keyframe")
-    s.set_defaults(fn=cmd_keyframes)
-    s = sub.add_parser("bench-ik", help="IK for all styles × candidates in one call vs one at a time")
-    s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
-    s.add_argument("--candidates", type=int, default=16, help="random contact candidates per style")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_ik.json"), help="JSON file")
-    s.set_defaults(fn=cmd_bench_ik)
-    s = sub.add_parser("render", help="render the grip keyframe to a PNG")
-    s.add_argument("--morphology", default="standard", help="hand morphology")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_standard.png"), help="PNG file")
-    s.set_defaults(fn=cmd_render)
+    _simple(sub, "keyframes", "ship the grip IK pose that the scene keyframe starts from", cmd_keyframes, hand,
+            (("--style",), {"default": "standard", "help": "the style whose IK grip becomes the keyframe"}))
+    _simple(sub, "bench-ik", "IK for all styles × candidates in one call vs one at a time", cmd_bench_ik, hand,
+            (("--candidates",), {"type": int, "default": 16, "help": "random contact candidates per style"}),
+            (("--out",), {"default": os.path.join(RESULTS_DIR, "bench_ik.json"), "help": "JSON file"}))
+    _simple(sub, "render", "render the grip keyframe to a PNG", cmd_render,
+            (("--morphology",), {"default": "standard", "help": "hand morphology"}),
+            (("--out",), {"default": os.path.join(RESULTS_DIR, "grip_standard.png"), "help": "PNG file"}))
     s = sub.add_parser("demo", help="models, a simulated batch, the benchmark line and a PNG")
     s.add_argument("--impl", default=None, help="jax, warp or c (default: c on CPU, jax on GPU)")
     s.add_argument("--batch", type=int, default=64, help="envs in the batch")
@@ -499,19 +502,15 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--out", default=os.path.join("runs", "grip"), help="run folder (one sub-folder per style)")
         s.add_argument("--overwrite", action="store_true", help="replace an existing run instead of resuming")
         s.set_defaults(fn=cmd_grip if name == "grip" else cmd_grip_all)
-    s = sub.add_parser("bench-train", help="trainer samples/s vs raw env steps/s at the same batch")
-    s.add_argument("--impl", default="c", help="comma list of backends")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_train.json"), help="JSON file")
-    s.set_defaults(fn=cmd_bench_train)
-    s = sub.add_parser("bench-robustness", help="share of held grips that keep the sticks vs PD-target noise σ")
-    s.add_argument("--envs", type=int, default=64, help="sims per setting and σ")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "grip_robustness.json"), help="JSON file")
-    s.set_defaults(fn=cmd_bench_robustness)
-    s = sub.add_parser("tracking-learns", help="train the tracking PPO on the standard grip; trained vs zero-action score")
-    s.add_argument("--budget", default="cpu", help="cpu or paper")
-    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "tracking_learns.json"), help="JSON file (the curve PNG goes beside it)")
-    s.set_defaults(fn=cmd_tracking_learns)
+    out = lambda default, text="JSON file": (("--out",), {"default": os.path.join(RESULTS_DIR, default), "help": text})  # noqa: E731
+    seed = (("--seed",), {"type": _seed_arg, "default": 0, "help": "integer seed"})
+    _simple(sub, "bench-train", "trainer samples/s vs raw env steps/s at the same batch", cmd_bench_train,
+            (("--impl",), {"default": "c", "help": "comma list of backends"}), out("bench_train.json"))
+    _simple(sub, "bench-robustness", "share of held grips that keep the sticks vs PD-target noise σ", cmd_bench_robustness,
+            (("--envs",), {"type": int, "default": 64, "help": "sims per setting and σ"}), out("grip_robustness.json"))
+    _simple(sub, "tracking-learns", "train the tracking PPO on the standard grip; trained vs zero-action score",
+            cmd_tracking_learns, (("--budget",), {"default": "cpu", "help": "cpu or paper"}), seed,
+            out("tracking_learns.json", "JSON file (the curve PNG goes beside it)"))
     s = sub.add_parser("plan", help="plan a relocation (random, given, a --sequence, or a --throw)")
     s.add_argument("--object", choices=("sphere", "capsule", "box"), help="object type (default: random)")
     s.add_argument("--sizes", help="comma list in m: sphere r; capsule r,length; box w,l,h")
@@ -529,19 +528,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gif", action="store_true", help="also write a playback GIF")
     s.add_argument("--out", default=os.path.join(RESULTS_DIR, "plan"), help="folder for plan_NN.{npz,json,png}")
     s.set_defaults(fn=cmd_plan)
-    s = sub.add_parser("planner-data", help="PSO grasp labels and arm-IK reachability labels (deterministic)")
-    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "planner"), help="folder for the label datasets")
-    s.set_defaults(fn=cmd_planner_data)
-    s = sub.add_parser("planner-train", help="train both grasping-model networks; writes the shipped weights")
-    s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
-    s.add_argument("--data", default=os.path.join(RESULTS_DIR, "planner"), help="folder with the label datasets")
-    s.set_defaults(fn=cmd_planner_train)
-    s = sub.add_parser("bench-plan", help="planner latency p50/p95, stages, compile, vs a numpy/scipy baseline")
-    s.add_argument("--queries", type=int, default=20, help="random planning queries")
-    s.add_argument("--budget", default="fast", help="planner budget: fast or fine")
-    s.add_argument("--out", default=os.path.join(RESULTS_DIR, "bench_plan.json"), help="JSON file")
-    s.set_defaults(fn=cmd_bench_plan)
+    _simple(sub, "planner-data", "PSO grasp labels and arm-IK reachability labels (deterministic)", cmd_planner_data,
+            seed, out("planner", "folder for the label datasets"))
+    _simple(sub, "planner-train", "train both grasping-model networks; writes the shipped weights", cmd_planner_train,
+            seed, (("--data",), {"default": os.path.join(RESULTS_DIR, "planner"), "help": "folder with the label datasets"}))
+    _simple(sub, "bench-plan", "planner latency p50/p95, stages, compile, vs a numpy/scipy baseline", cmd_bench_plan,
+            (("--queries",), {"type": int, "default": 20, "help": "random planning queries"}),
+            (("--budget",), {"default": "fast", "help": "planner budget: fast or fine"}), out("bench_plan.json"))
     s = sub.add_parser("sweep", help="contact-parameter sweep: K settings × S seeds trained as one program")
     s.add_argument("--param", required=True, help="solimp, impratio, friction, solref or noslip")
     s.add_argument("--values", default=None,
