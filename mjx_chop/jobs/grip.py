@@ -23,13 +23,13 @@ import numpy as np
 
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, save_figure, save_gif, write_json
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
-from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.bo import BayesOpt, BOConfig
 from mjx_chop.grip.ik import REACHED, GripIK
-from mjx_chop.grip.opening import hand_opening
 from mjx_chop.grip.pose import pose_record
 from mjx_chop.grip.styles import Style, parse_style
+from mjx_chop.jobs.grips import grips_from_ik
 
 CHECKPOINT = "checkpoint.json"
 
@@ -101,15 +101,7 @@ class GripPipeline:
 
     def grips(self, style: Style, xs: np.ndarray) -> tuple[Any, dict]:
         """IK for a batch of candidates xs (q, N) → stacked Grip and the IK result (numpy)."""
-        sa = jax.tree.map(lambda a: jnp.stack([a] * len(xs)), self.ik.style_arrays(style))
-        result = self.ik.solve_batch(jnp.asarray(xs, jnp.float32), sa)
-        opening, _ = hand_opening(self.ik, jnp.asarray(xs, jnp.float32), sa, result)
-        grips = []
-        for i in range(len(xs)):
-            sai = jax.tree.map(lambda a: a[i], sa)
-            pts = np.asarray(self.ik.contact_points(jnp.asarray(xs[i], jnp.float32), result.theta[i], sai))
-            grips.append(make_grip(self.env, style, np.asarray(result.q[i]), pts, opening[i]))
-        return stack_grips(grips), jax.tree.map(np.asarray, result)
+        return grips_from_ik(self.env, self.ik, style, xs)
 
     def train_and_score(self, keys: jax.Array, grip: Any, progress: Callable[[int, dict, float], None] | None = None):
         """Train one policy per candidate (vmapped) and score it. Returns (eval, curves, ts)."""

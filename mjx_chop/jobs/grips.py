@@ -1,25 +1,37 @@
-"""A style's IK grip at its default contact layout, as the tracking task's ``Grip``."""
+"""Grip-IK solutions as the tracking task's ``Grip``: one path for the BO candidates and for a
+style's default grip."""
 from __future__ import annotations
+
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.control.tracking import Grip, TrackingEnv, make_grip
+from mjx_chop.control.tracking import Grip, TrackingEnv, make_grip, stack_grips
 from mjx_chop.grip.ik import GripIK
-from mjx_chop.grip.pose import solve_styles
 from mjx_chop.grip.opening import hand_opening
-from mjx_chop.grip.styles import parse_style
+from mjx_chop.grip.styles import Style, parse_style
+
+
+def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray) -> tuple[Grip, Any]:
+    """IK for a batch of contact layouts ``xs`` (B, N) m → the stacked ``Grip`` (leading B) and
+    the IK result (numpy), each grip with the IK's opening motion as its hand reference."""
+    xs = jnp.asarray(xs, jnp.float32)
+    sa = jax.tree.map(lambda a: jnp.stack([a] * len(xs)), ik.style_arrays(style))
+    result = ik.solve_batch(xs, sa)
+    opening, _ = hand_opening(ik, xs, sa, result)
+    grips = []
+    for i in range(len(xs)):
+        sai = jax.tree.map(lambda a: a[i], sa)
+        pts = np.asarray(ik.contact_points(xs[i], result.theta[i], sai))
+        grips.append(make_grip(env, style, np.asarray(result.q[i]), pts, opening[i]))
+    return stack_grips(grips), jax.tree.map(np.asarray, result)
 
 
 def default_grip(env: TrackingEnv, style_name: str = "standard") -> Grip:
-    """The style's grip at default x, with the IK's opening motion as hand reference."""
+    """The style's grip at its default x (the same arrays as a BO candidate at that x)."""
     ik = GripIK(env.mj_model, env.info)
     style = parse_style(style_name)
-    closed = solve_styles(ik, [style])
-    r = jax.tree.map(lambda a: a[0], closed)
-    x = jnp.asarray(ik.default_x(style), jnp.float32)
-    sa = ik.style_arrays(style)
-    pts = np.asarray(ik.contact_points(x, r.theta, sa))
-    opening, _ = hand_opening(ik, x[None], jax.tree.map(lambda a: a[None], sa), closed)
-    return make_grip(env, style, np.asarray(r.q), pts, opening[0])
+    grips, _ = grips_from_ik(env, ik, style, np.asarray(ik.default_x(style))[None])
+    return jax.tree.map(lambda a: a[0], grips)
