@@ -31,6 +31,7 @@ import numpy as np
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import Grip, TrackingConfig, TrackingEnv, maneuver_scene
 from mjx_chop.errors import ConfigError, unknown
+from mjx_chop.jobs.grips import default_grip
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, write_json
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
@@ -198,8 +199,6 @@ class SweepProgram:
     trainer functions (compiled once per sweep)."""
 
     def __init__(self, config: SweepConfig):
-        from mjx_chop.jobs.grips import default_grip
-
         config.validate()
         self.config = config
         self.values = parse_values(config.param, list(config.values))
