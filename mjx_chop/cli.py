@@ -268,7 +268,8 @@ def _grip_config(args: argparse.Namespace, style: str):
     ppo = budget(args.budget)
     if args.epochs is not None:
         ppo = dataclasses.replace(ppo, num_epochs=args.epochs)
-    return make_run_config(style, args.budget, args.seed, bo=bo, ppo=ppo, tracking=TrackingConfig(impl=args.impl))
+    return make_run_config(style, args.budget, args.seed, bo=bo, ppo=ppo, tracking=TrackingConfig(impl=args.impl),
+                           hand_reference=args.hand_reference)
 
 
 def cmd_grip(args: argparse.Namespace) -> int:
@@ -499,6 +500,8 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("--batch", type=int, default=1, help="candidates trained together per BO round")
         s.add_argument("--epochs", type=int, default=None, help="override the budget's PPO epochs")
         s.add_argument("--impl", default=None, help="physics backend: c, jax or warp (default: c on CPU)")
+        s.add_argument("--hand-reference", default="physical", choices=("physical", "ik", "static"),
+                       help="q̃_hand: opened as in physics (searched per candidate), by the grip IK, or still")
         s.add_argument("--out", default=os.path.join("runs", "grip"), help="run folder (one sub-folder per style)")
         s.add_argument("--overwrite", action="store_true", help="replace an existing run instead of resuming")
         s.set_defaults(fn=cmd_grip if name == "grip" else cmd_grip_all)

@@ -132,6 +132,31 @@ def test_ppo_config_refusals() -> None:
         budget("gpu-please")
 
 
+def test_kl_adaptive_policy_step(env, grip) -> None:
+    """With kl_target the policy's step grows while the minibatch KL stays under target/2 and
+    shrinks while it exceeds 2·target: 6 minibatches (2 per pass × 3 passes). A tiny learning
+    rate never moves the policy (step × 1.5 each time, up to lr_scale_max); a huge one does
+    (the first minibatch of an epoch is on-policy, KL 0, then the step shrinks). Without
+    kl_target the scale stays 1 and the recorded learning rate is lr_policy."""
+    cases = ((1e-8, 0.01), (1e-1, 0.01), (1e-1, None))
+    for lr, target in cases:
+        cfg = dataclasses.replace(TINY_PPO, lr_policy=lr, kl_target=target, updates_per_epoch=3)
+        tr = make_train(env, cfg)
+        ts, metrics = jax.jit(tr.run_epochs)(jax.jit(tr.init)(jax.random.key(0), grip), grip)
+        scale = float(ts.lr_scale)
+        lr_mean = float(metrics["lr_policy"][-1])  # mean over the epoch's minibatches
+        if target is None:
+            assert scale == 1.0 and lr_mean == pytest.approx(lr, rel=1e-6)
+        elif lr < 1e-6:
+            assert scale == cfg.lr_scale_max and lr_mean > lr, (scale, lr_mean)
+        else:
+            assert scale < 1.0 and float(np.max(metrics["kl_gauss"])) > 2 * target, (scale, metrics["kl_gauss"])
+    with pytest.raises(ConfigError, match="kl_target"):
+        PPOConfig(kl_target=0.0).validate()
+    with pytest.raises(ConfigError, match="kl_adapt"):
+        PPOConfig(kl_adapt=1.0).validate()
+
+
 def test_trainer_runs_vmapped_and_deterministic(env, grip) -> None:
     """Two candidate grips train in one vmapped program; same key ⇒ same result; σ follows its
     schedule and is not trained; no recompilation for a new grip."""

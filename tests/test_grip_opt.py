@@ -56,6 +56,7 @@ def test_bo_proposals_stay_in_the_box_and_are_deterministic() -> None:
 
 
 # ----------------------------------------------------------------------------- the job
+from mjx_chop.control.opening import OpeningSearch  # noqa: E402
 from conftest import TINY_PPO as TINY, TINY_TRACKING as TRACKING  # noqa: E402
 
 
@@ -65,7 +66,9 @@ def pipeline() -> GripPipeline:
 
 
 def _config(seed: int = 0):
-    return make_run_config("standard", "cpu", seed, ppo=TINY, tracking=TRACKING, bo=BOConfig(max_evals=3))
+    # the job's own path (physical hand opening per candidate), with a short search
+    return make_run_config("standard", "cpu", seed, ppo=TINY, tracking=TRACKING, bo=BOConfig(max_evals=3),
+                           opening=OpeningSearch(iterations=2, population=6, elite=2))
 
 
 def _strip(history):  # wall-clock fields differ between runs
@@ -116,3 +119,5 @@ def test_run_config_refusals() -> None:
         make_run_config("1,1,2")
     with pytest.raises(ConfigError, match="max_evals"):
         make_run_config("standard", bo=dataclasses.replace(BOConfig(), max_evals=0))
+    with pytest.raises(ConfigError, match="hand_reference"):
+        make_run_config("standard", hand_reference="dreamed")

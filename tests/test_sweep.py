@@ -14,7 +14,7 @@ from mjx_chop.jobs.sweep import SweepConfig, SweepProgram, load_state, parse_val
 from mjx_chop.sim.params import DomainRandomization, default_params
 
 # Two impratio settings far apart, one seed each; tiny budget on a 20-step task.
-TINY = SweepConfig(param="impratio", values=(0.5, 10.0), seeds=(0,), envs_per_group=4, num_epochs=2, epochs_per_call=1,
+TINY = SweepConfig(param="impratio", hand_reference="ik", values=(0.5, 10.0), seeds=(0,), envs_per_group=4, num_epochs=2, epochs_per_call=1,
                    episode_steps=20, hidden=(32, 32))
 
 

@@ -1,7 +1,9 @@
 """Does the tracking PPO learn? Trained vs zero-action score on one grip, with its curve.
 
 ``mjx-chop tracking-learns [--budget cpu] [--seed 0]`` → ``experiments/results/
-tracking_learns.{json,png}``. The standard style's IK grip at default x; the trainer of
+tracking_learns.{json,png}``. The standard style's IK grip at default x, its hand reference
+opening the way the hand moves when the sticks open in physics (``control/opening.py``; the
+search and the open-loop score of its direction are recorded too); the trainer of
 ``control/ppo.py`` at the named budget; after every jitted call (``epochs_per_call`` epochs) the
 deterministic policy is scored exactly as the BO scores a grip (``Trainer.evaluate``: mean
 reward per step over the three maneuvers, 0 after a lost grip). The zero-action score is the
@@ -9,14 +11,16 @@ same evaluation with every policy weight set to 0 (policy mean 0: the PD targets
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_chop.control.opening import OpeningSearch, play_direction, search_opening, with_opening
 from mjx_chop.control.ppo import budget as ppo_budget, make_train
-from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, stack_grips
 from mjx_chop.io import provenance, write_json
 
 
@@ -58,14 +62,31 @@ def zero_policy(params):
     return params.replace(policy=jax.tree.map(jnp.zeros_like, params.policy))
 
 
+def open_loop_opening(env: TrackingEnv, grip, direction: np.ndarray, lead_steps: int) -> dict:
+    """Full and stick-only scores of the open-loop opening δq(t) = v·φ(t + lead)/φ_max on ``grip``."""
+    v = jnp.asarray(direction, jnp.float32)
+    sticks, full, _ = jax.jit(jax.vmap(lambda m: play_direction(env, grip, v, m, lead_steps)))(jnp.arange(env.n_maneuvers))
+    T = env.config.episode_steps
+    return {"score": float(jnp.mean(jnp.sum(full, axis=1)) / T), "stick_score": float(jnp.mean(jnp.sum(sticks, axis=1)) / T),
+            "per_maneuver": (np.asarray(jnp.sum(full, axis=1)) / T).tolist()}
+
+
 def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/results/tracking_learns.json",
-        command: str = "") -> dict:
-    from mjx_chop.bench.train import standard_grip
+        command: str = "", search: OpeningSearch = OpeningSearch()) -> dict:
+    from mjx_chop.jobs.grips import default_grip
 
     env = TrackingEnv(TrackingConfig())
-    grip = standard_grip(env)
     cfg = ppo_budget(budget)
-    origin = provenance(command, {"ppo": cfg.__dict__, "tracking": env.config.to_dict()})  # the code at start
+    origin = provenance(command, {"ppo": cfg.__dict__, "tracking": env.config.to_dict(),
+                                  "opening_search": dataclasses.asdict(search)})  # the code at start
+    static = stack_grips([default_grip(env, "standard", hand_reference="static")])
+    t_search = time.perf_counter()
+    opening = search_opening(env, static, search, progress=True)
+    search_s = time.perf_counter() - t_search
+    grip = jax.tree.map(lambda a: a[0], with_opening(env, static, opening.dq_dphi))
+    open_loop = open_loop_opening(env, grip, opening.direction[0], search.lead_steps)
+    print(f"opening search ({search_s:.0f} s): stick score {opening.zero_stick_score[0]:.4f} (still hand) → "
+          f"{opening.stick_score[0]:.4f}; its direction played open-loop scores {open_loop['score']:.4f}")
     tr = make_train(env, cfg)
     init = jax.jit(tr.init)
     run_epochs = jax.jit(tr.run_epochs)
@@ -104,6 +125,13 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
               "seed": seed, "curve": curve, "train_reward_per_epoch": train_reward,
               "zero_action_per_maneuver": np.asarray(zero.per_maneuver).tolist(),
               "hand_reference_open_loop": reference_play,
+              "opening_search": {"stick_score": float(opening.stick_score[0]),
+                                 "zero_stick_score": float(opening.zero_stick_score[0]),
+                                 "fit_r2": float(opening.fit_r2[0]), "wall_s": search_s,
+                                 "direction_rad": opening.direction[0].tolist(),
+                                 "dq_dphi": opening.dq_dphi[0].tolist(),
+                                 "best_per_iteration": opening.history[:, 0].tolist()},
+              "open_loop_opening": open_loop,
               "provenance": origin}
     print(f"trained score {final:.4f} vs zero-action {zero_score:.4f}: ratio {result['ratio']:.2f} "
           f"({result['train_wall_s']:.0f} s of training)")
@@ -123,6 +151,9 @@ def plot(result: dict, path: str) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     ax[0].plot([r["env_steps"] / 1e3 for r in c], [r["eval_score"] for r in c], "o-", label="trained policy (deterministic)")
     ax[0].axhline(result["zero_action_score"], color="gray", ls="--", label="zero action")
+    if "open_loop_opening" in result:
+        ax[0].axhline(result["open_loop_opening"]["score"], color="tab:green", ls=":",
+                      label="open-loop opening (search)")
     ax[0].set_xlabel("env steps (k)")
     ax[0].set_ylabel("score (mean reward per step)")
     ax[0].legend()

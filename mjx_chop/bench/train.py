@@ -21,8 +21,10 @@ from mjx_chop.jobs.grips import default_grip
 
 
 def standard_grip(env: TrackingEnv):
-    """The standard style's grip at default x, with the IK's opening motion as hand reference."""
-    return default_grip(env, "standard")
+    """The standard style's grip at default x, with the IK's opening motion as hand reference
+    (the benchmarks time and hold; the hand reference changes neither, and the IK one needs no
+    search)."""
+    return default_grip(env, "standard", hand_reference="ik")
 
 
 def raw_rate(env: TrackingEnv, grip, num_envs: int, steps: int, sigma: float) -> tuple[float, float]:

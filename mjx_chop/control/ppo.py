@@ -70,10 +70,18 @@ class PPOConfig:
     # learning rate at 0, the deterministic score fell from 0.46 to 0.12 in two epochs.
     obs_std_min: float = 1e-3
     obs_clip: float = 5.0
-    mean_clip: float | None = 4.0  # soft bound on the policy mean, m·x/(1+|x|): keeps it inside the
+    mean_clip: float | None = 7.0  # soft bound on the policy mean, m·x/(1+|x|): keeps it inside the
     # env's action clip (tracking: ±action_limit), where exploration still changes the action
     initial_mean_scale: float = 1e-4  # variance scale of the policy-mean layer's initial weights
     policy_warmup_epochs: int = 0  # epochs with the policy's learning rate at 0 (value fit only)
+    # KL-adaptive policy step (rsl_rl's schedule): after each minibatch the policy's step size is
+    # multiplied by kl_adapt if the Gaussian KL(old ‖ new) of that minibatch was below kl_target/2
+    # and divided by it above 2·kl_target, within [lr_scale_min, lr_scale_max] × lr_policy;
+    # None → a fixed lr_policy.
+    kl_target: float | None = None
+    kl_adapt: float = 1.5
+    lr_scale_min: float = 0.01
+    lr_scale_max: float = 10.0
     stagger_starts: bool = True  # spread the envs' start phases over the episode (see make_train.stagger)
 
     @property
@@ -89,6 +97,11 @@ class PPOConfig:
                      "updates_per_epoch"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if self.kl_target is not None and not self.kl_target > 0:
+            raise ConfigError(f"kl_target={self.kl_target!r} must be > 0 (or None: a fixed learning rate)")
+        if not self.kl_adapt > 1 or not 0 < self.lr_scale_min <= 1 <= self.lr_scale_max:
+            raise ConfigError(f"kl_adapt={self.kl_adapt} must be > 1 and lr_scale_min={self.lr_scale_min} ≤ 1 ≤ "
+                              f"lr_scale_max={self.lr_scale_max} (min > 0)")
         for num, num_name, den, den_name in (
             (self.samples_per_epoch, "num_envs × unroll_length", self.minibatch_size, "minibatch_size"),
             (self.num_epochs, "num_epochs", self.epochs_per_call, "epochs_per_call"),
@@ -103,15 +116,21 @@ def paper_budget(**changes: Any) -> PPOConfig:
 
 
 def cpu_budget(**changes: Any) -> PPOConfig:
-    """Large-batch PPO for a 2-core CPU, about 5 minutes per grip on the native backend:
-    256 envs × 32 steps = 8192 samples per epoch, 96 epochs (0.79 M samples), 8 minibatches of
-    1024 per pass, 4 passes; learning rates 10× / 3× the paper's (its 3e-5 / 3e-4 suit 500 epochs
-    of 1e4 samples, not 96); σ 0.2 → 0.05 in action units (0.01 → 0.0025 rad of PD target
-    before the env's low-pass filter; the held grips keep their sticks at 0.01 rad,
-    experiments/results/grip_robustness.json)."""
-    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8,
-                     minibatch_size=1024, updates_per_epoch=4, lr_policy=3e-5, lr_value=1e-3, sigma_start=0.3,
-                     sigma_end=0.1, sigma_decay_steps=256 * 32 * 96)
+    """Large-batch PPO for a 2-core CPU, under 10 minutes per grip on the native backend:
+    256 envs × 32 steps = 8192 samples per epoch, 176 epochs (1.44 M samples), 8 minibatches of
+    1024 per pass, 4 passes; σ 0.3 → 0.1 in action units (0.015 → 0.005 rad of PD target before
+    the env's low-pass filter; held grips keep their sticks at 0.01 rad,
+    experiments/results/grip_robustness.json). Chosen by measured learning on the standard grip
+    with its physical hand reference (96-epoch trials, deterministic score 0.250 at zero action;
+    notes of issue 11): γ 0.95 and λ 0.9 (at the paper's 0.99 / 0.95 the score stayed at the
+    zero-action level at lr 1e-4 and dropped to 0.11–0.16 within 8–48 epochs at 3e-4 – 5e-4); a KL-adaptive policy step around lr 2e-4 with
+    kl_target 0.1 (fixed 2e-4 rose to 0.291 by epoch 72, then the KL went 1.4 → 9 and the score
+    fell to 0.226; adaptive 0.1 rose steadily to 0.300 at epoch 96, 0.25 to 0.262 at epoch 48);
+    2 value-only warm-up epochs."""
+    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=176, epochs_per_call=8,
+                     minibatch_size=1024, updates_per_epoch=4, discount=0.95, gae_lambda=0.9,
+                     lr_policy=2e-4, lr_value=1e-3, kl_target=0.1, policy_warmup_epochs=2,
+                     sigma_start=0.3, sigma_end=0.1, sigma_decay_steps=256 * 32 * 176)
     return dataclasses.replace(base, **changes)
 
 
@@ -135,6 +154,7 @@ class TrainState:
     key: jax.Array
     env_steps: jax.Array
     epoch: jax.Array
+    lr_scale: jax.Array  # policy step size ÷ lr_policy (1 unless kl_target adapts it)
 
 
 def _lead(mask: jax.Array, leaf: jax.Array) -> jax.Array:
@@ -270,9 +290,12 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         env_state = jax.tree.map(lambda a: a[which], first)
         if c.stagger_starts:
             env_state = stagger(env_state, first, grip, k_phase, physics, env_physics)
+        if c.normalize_observations:  # the first epoch's policy already sees normalized observations
+            normalizer = running_statistics.update(normalizer, env_state.obs, std_min_value=c.obs_std_min)
         return TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
                           env_state=env_state, env_physics=env_physics, first_states=first, key=k_state,
-                          env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32))
+                          env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32),
+                          lr_scale=jnp.ones((), jnp.float32))
 
     def unroll(ts: TrainState, grip: Grip, params, key: jax.Array, physics):
         def one(carry, k):
@@ -337,7 +360,11 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         value = value_of(params, normalizer, mb["observation"])
         v_loss = 0.5 * c.vf_coefficient * jnp.sum(weight * (mb["return"] - value) ** 2) / n
         kl = jnp.sum(weight * (mb["log_prob"] - log_prob)) / n
-        return policy_loss + v_loss, {"policy_loss": policy_loss, "v_loss": v_loss, "kl_mean": kl}
+        # the Gaussians share σ (scheduled, not learned): KL = Σ_j (μ_new − μ_old)² / (2σ²)
+        mean_new, std = logits
+        kl_gauss = jnp.sum(weight * jnp.sum((mean_new - mb["old_mean"]) ** 2 / (2.0 * std ** 2), axis=-1)) / n
+        return policy_loss + v_loss, {"policy_loss": policy_loss, "v_loss": v_loss, "kl_mean": kl,
+                                      "kl_gauss": jax.lax.stop_gradient(kl_gauss)}
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
     n_samples = c.num_envs * c.unroll_length
@@ -347,39 +374,54 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         key, k_unroll, k_sgd = jax.random.split(ts.key, 3)
         params = with_sigma(ts.params, sigma_at(ts.env_steps))
         env_state, env_physics, data, info = unroll(ts, grip, params, k_unroll, physics)
+        # The update fits the policy that collected the data, under the statistics it saw; the
+        # statistics take in this epoch's observations afterwards. (Updated first, the policy
+        # changed before any step: its Gaussian KL to the behaviour policy was ~0.25 at a
+        # learning rate of 1e-5, so a KL-adaptive step shrank to nothing.)
         normalizer = ts.normalizer
-        if c.normalize_observations:
-            normalizer = running_statistics.update(normalizer, data.observation, std_min_value=c.obs_std_min)
         returns, advantages, mask = targets(params, normalizer, data)
         # Truncated steps carry no target (their successor is not observed): masked out.
         flat = {"observation": data.observation, "raw_action": data.extras["policy_extras"]["raw_action"],
                 "log_prob": data.extras["policy_extras"]["log_prob"], "advantage": advantages, "return": returns,
-                "mask": mask}
+                "mask": mask, "old_mean": data.extras["policy_extras"]["distribution_params"][0]}
         flat = jax.tree.map(lambda a: a.reshape((n_samples,) + a.shape[2:]), flat)
 
         def sgd_pass(carry, k):
-            params, opt_state = carry
             perm = jax.random.permutation(k, n_samples)
             shuffled = jax.tree.map(lambda a: a[perm].reshape((n_mb, c.minibatch_size) + a.shape[1:]), flat)
 
             def minibatch(carry, mb):
-                params, opt_state = carry
+                params, opt_state, lr_scale = carry
                 (_, metrics), grads = grad_fn(params, normalizer, mb)
                 updates, opt_state = optimizer.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), metrics
+                # Adam's step is proportional to its learning rate: scaling the policy's update
+                # is scaling its learning rate
+                updates = updates.replace(policy=jax.tree.map(lambda u: u * lr_scale, updates.policy))
+                metrics = {**metrics, "lr_scale": lr_scale}
+                if c.kl_target is not None:  # not while the policy's learning rate is 0 (warm-up)
+                    kl = metrics["kl_gauss"]
+                    adapted = jnp.where(kl > 2.0 * c.kl_target, lr_scale / c.kl_adapt,
+                                        jnp.where(kl < 0.5 * c.kl_target, lr_scale * c.kl_adapt, lr_scale))
+                    lr_scale = jnp.where(ts.epoch >= c.policy_warmup_epochs,
+                                         jnp.clip(adapted, c.lr_scale_min, c.lr_scale_max), lr_scale)
+                return (optax.apply_updates(params, updates), opt_state, lr_scale), metrics
 
-            (params, opt_state), metrics = jax.lax.scan(minibatch, (params, opt_state), shuffled)
-            return (params, opt_state), metrics
+            return jax.lax.scan(minibatch, carry, shuffled)
 
-        (params, opt_state), loss_metrics = jax.lax.scan(sgd_pass, (params, ts.opt_state),
-                                                         jax.random.split(k_sgd, c.updates_per_epoch))
+        (params, opt_state, lr_scale), loss_metrics = jax.lax.scan(
+            sgd_pass, (params, ts.opt_state, ts.lr_scale), jax.random.split(k_sgd, c.updates_per_epoch))
+        if c.normalize_observations:
+            normalizer = running_statistics.update(normalizer, data.observation, std_min_value=c.obs_std_min)
         steps = ts.env_steps + c.samples_per_epoch
         metrics = {k: jnp.mean(v) for k, v in info.items()}
-        metrics |= {k: jnp.mean(loss_metrics[k]) for k in ("policy_loss", "v_loss", "kl_mean")}
+        metrics |= {k: jnp.mean(loss_metrics[k]) for k in ("policy_loss", "v_loss", "kl_mean", "kl_gauss")}
+        # the KL-adaptive step moves within an epoch: the mean over its minibatches
+        metrics |= {"lr_policy": c.lr_policy * jnp.mean(loss_metrics["lr_scale"])}
         metrics |= {"sigma": sigma_at(ts.env_steps), "env_steps": steps,
                     "episodes": jnp.sum(info["done"])}
         ts = ts.replace(params=params, opt_state=opt_state, normalizer=normalizer, env_state=env_state,
-                        env_physics=env_physics, key=key, env_steps=steps, epoch=ts.epoch + 1)
+                        env_physics=env_physics, key=key, env_steps=steps, epoch=ts.epoch + 1,
+                        lr_scale=lr_scale)
         return ts, metrics
 
     def run_epochs(ts: TrainState, grip: Grip, physics: PhysicsParams | None = None):

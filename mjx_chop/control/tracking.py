@@ -76,7 +76,8 @@ class TrackingConfig:
     action_scale: float = 0.05  # rad of δq per unit action: σ 0.1 ↔ 0.005 rad of exploration. The
     # grips creep out under target noise (measured, zero-mean Gaussian actions for 1 s: 0.02 rad →
     # most envs lose the grip; 0.005 rad → 64 %; none with zero actions)
-    action_limit: float = 4.0  # |a| clip: δq up to ±0.2 rad
+    action_limit: float = 7.0  # |a| clip: δq up to ±0.35 rad (the physical opening's search found
+    # directions at the old ±0.2 bound)
     action_filter: float = 0.1  # α of the first-order low-pass on δq: δ_t = δ_{t-1} + α (a_t·scale − δ_{t-1}); 1 = off
     # Reward r = exp(−Σ_k scale_k · error_k) (paper weights); each term is logged as reward/<k>.
     reward_scales: dict[str, float] = dataclasses.field(default_factory=lambda: dict(REWARD_SCALES))

@@ -24,12 +24,13 @@ import numpy as np
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, save_figure, save_gif, write_json
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
-from mjx_chop.errors import ConfigError
+from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.bo import BayesOpt, BOConfig
 from mjx_chop.grip.ik import REACHED, GripIK
 from mjx_chop.grip.pose import pose_record
 from mjx_chop.grip.styles import Style, parse_style
-from mjx_chop.jobs.grips import grips_from_ik
+from mjx_chop.control.opening import OpeningSearch
+from mjx_chop.jobs.grips import HAND_REFERENCES, grips_from_ik
 
 CHECKPOINT = "checkpoint.json"
 
@@ -44,13 +45,16 @@ class GripRunConfig:
     bo: BOConfig = BOConfig()
     tracking: TrackingConfig = dataclasses.field(default_factory=TrackingConfig)
     ppo: PPOConfig | None = None  # None → the named budget's PPOConfig
+    hand_reference: str = "physical"  # q̃_hand: "physical" | "ik" | "static" (jobs.grips.grips_from_ik)
+    opening: OpeningSearch = OpeningSearch()  # the physical opening's search
 
     def resolved_ppo(self) -> PPOConfig:
         return self.ppo if self.ppo is not None else ppo_budget(self.budget)
 
     def to_dict(self) -> dict[str, Any]:
         return {"style": self.style, "budget": self.budget, "seed": self.seed, "bo": dataclasses.asdict(self.bo),
-                "tracking": self.tracking.to_dict(), "ppo": dataclasses.asdict(self.resolved_ppo())}
+                "tracking": self.tracking.to_dict(), "ppo": dataclasses.asdict(self.resolved_ppo()),
+                "hand_reference": self.hand_reference, "opening": dataclasses.asdict(self.opening)}
 
 
 def make_run_config(style: str, budget: str = "cpu", seed: Any = 0, **changes: Any) -> GripRunConfig:
@@ -71,6 +75,9 @@ def make_run_config(style: str, budget: str = "cpu", seed: Any = 0, **changes: A
     cfg = GripRunConfig(style=",".join(map(str, s.contacts)), budget=budget, seed=seed_int,
                         tracking=tracking, ppo=changes.pop("ppo", None), **changes)
     cfg.bo.validate()
+    cfg.opening.validate()
+    if cfg.hand_reference not in HAND_REFERENCES:
+        raise unknown("hand_reference", cfg.hand_reference, HAND_REFERENCES)
     (cfg.ppo or ppo).validate()
     return cfg
 
@@ -99,9 +106,10 @@ class GripPipeline:
         self.run_epochs = jax.jit(jax.vmap(self.trainer.run_epochs))
         self.evaluate = jax.jit(jax.vmap(self.trainer.evaluate))
 
-    def grips(self, style: Style, xs: np.ndarray) -> tuple[Any, dict]:
+    def grips(self, style: Style, xs: np.ndarray, hand_reference: str = "physical",
+              search: OpeningSearch = OpeningSearch()) -> tuple[Any, dict]:
         """IK for a batch of candidates xs (q, N) → stacked Grip and the IK result (numpy)."""
-        return grips_from_ik(self.env, self.ik, style, xs)
+        return grips_from_ik(self.env, self.ik, style, xs, hand_reference, search)
 
     def train_and_score(self, keys: jax.Array, grip: Any, progress: Callable[[int, dict, float], None] | None = None):
         """Train one policy per candidate (vmapped) and score it. Returns (eval, curves, ts)."""
@@ -182,7 +190,7 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
         xs = np.tile(x_default, (q, 1))
         xs[:, touching] = proposals
         t0 = time.perf_counter()
-        grip, ik = pipe.grips(style, xs)
+        grip, ik = pipe.grips(style, xs, config.hand_reference, config.opening)
         keys = jnp.stack([jax.random.fold_in(jax.random.key(config.seed), k0 + i) for i in range(q)])
         n_calls = ppo.num_epochs // ppo.epochs_per_call
         done_evals = len(history) - done_at_start

@@ -8,15 +8,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_chop.control.opening import OpeningSearch, search_opening, with_opening
 from mjx_chop.control.tracking import Grip, TrackingEnv, make_grip, stack_grips
+from mjx_chop.errors import unknown
 from mjx_chop.grip.ik import GripIK
 from mjx_chop.grip.opening import hand_opening
 from mjx_chop.grip.styles import Style, parse_style
 
 
-def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray) -> tuple[Grip, Any]:
+HAND_REFERENCES = ("physical", "ik", "static")
+
+
+def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray, hand_reference: str = "physical",
+                  search: OpeningSearch = OpeningSearch(), progress: bool = False) -> tuple[Grip, Any]:
     """IK for a batch of contact layouts ``xs`` (B, N) m → the stacked ``Grip`` (leading B) and
-    the IK result (numpy), each grip with the IK's opening motion as its hand reference."""
+    the IK result (numpy). ``hand_reference``: "physical" → q̃_hand opens the way the hand moves
+    when the sticks open in the simulator (``control.opening.search_opening``, ``search``);
+    "ik" → the grip IK's kinematic opening (``grip.opening``); "static" → the settled pose."""
+    if hand_reference not in HAND_REFERENCES:
+        raise unknown("hand_reference", hand_reference, HAND_REFERENCES)
     xs = jnp.asarray(xs, jnp.float32)
     sa = jax.tree.map(lambda a: jnp.stack([a] * len(xs)), ik.style_arrays(style))
     result = ik.solve_batch(xs, sa)
@@ -25,13 +35,18 @@ def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray) ->
     for i in range(len(xs)):
         sai = jax.tree.map(lambda a: a[i], sa)
         pts = np.asarray(ik.contact_points(xs[i], result.theta[i], sai))
-        grips.append(make_grip(env, style, np.asarray(result.q[i]), pts, opening[i]))
-    return stack_grips(grips), jax.tree.map(np.asarray, result)
+        grips.append(make_grip(env, style, np.asarray(result.q[i]), pts,
+                               opening[i] if hand_reference == "ik" else None))
+    grips = stack_grips(grips)
+    if hand_reference == "physical":
+        grips = with_opening(env, grips, search_opening(env, grips, search, progress).dq_dphi)
+    return grips, jax.tree.map(np.asarray, result)
 
 
-def default_grip(env: TrackingEnv, style_name: str = "standard") -> Grip:
+def default_grip(env: TrackingEnv, style_name: str = "standard", hand_reference: str = "physical",
+                 search: OpeningSearch = OpeningSearch(), progress: bool = False) -> Grip:
     """The style's grip at its default x (the same arrays as a BO candidate at that x)."""
     ik = GripIK(env.mj_model, env.info)
     style = parse_style(style_name)
-    grips, _ = grips_from_ik(env, ik, style, np.asarray(ik.default_x(style))[None])
+    grips, _ = grips_from_ik(env, ik, style, np.asarray(ik.default_x(style))[None], hand_reference, search, progress)
     return jax.tree.map(lambda a: a[0], grips)

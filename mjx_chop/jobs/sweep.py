@@ -31,7 +31,7 @@ import numpy as np
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import Grip, TrackingConfig, TrackingEnv, maneuver_scene
 from mjx_chop.errors import ConfigError, unknown
-from mjx_chop.jobs.grips import default_grip
+from mjx_chop.jobs.grips import HAND_REFERENCES, default_grip
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, write_json
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
@@ -121,8 +121,11 @@ class SweepConfig:
     epochs_per_call: int | None = None  # epochs per jitted call = per checkpoint (default: the budget's)
     episode_steps: int = 100  # control steps per maneuver episode (the grip task's 1 s)
     hidden: tuple[int, ...] | None = None  # network widths (default: the budget's)
+    hand_reference: str = "physical"  # the grip's q̃_hand (jobs.grips.HAND_REFERENCES)
 
     def validate(self) -> None:
+        if self.hand_reference not in HAND_REFERENCES:
+            raise unknown("hand_reference", self.hand_reference, HAND_REFERENCES)
         if self.task not in TASKS:
             raise ConfigError(f"task {self.task!r} has no sweep yet; allowed: {', '.join(TASKS)} (the relocation "
                               "task is not built yet)")
@@ -203,7 +206,7 @@ class SweepProgram:
         self.config = config
         self.values = parse_values(config.param, list(config.values))
         self.env = TrackingEnv(config.tracking())
-        self.grip: Grip = default_grip(self.env, config.style)
+        self.grip: Grip = default_grip(self.env, config.style, config.hand_reference)
         self.ppo = config.ppo()
         self.trainer = make_train(self.env, self.ppo)
         per_value = [setting_params(self.env.mj_model, self.env.impl, config.param, v) for v in self.values]
