@@ -7,6 +7,7 @@ a scan (``mjx_cost_breakdown.time_stage``). Shows how much of the step the Newto
 iterations cost and how much is left with one iteration and one line-search step.
 
 Run: .venv/bin/python experiments/mjx_solver_iterations.py  (about 5 minutes on 2 cores)
+→ experiments/results/mjx_solver_iterations.json
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from mujoco.mjx._src import sensor, solver
 sys.path.insert(0, os.path.dirname(__file__))
 from mjx_cost_breakdown import time_stage  # noqa: E402
 
+from mjx_chop.io import provenance, write_json  # noqa: E402
 from mjx_chop.scene import SceneConfig, build  # noqa: E402
 
 BATCH = 16
@@ -41,7 +43,12 @@ def step_with_barriers(m, d):
     return mjx.implicit(m, sensor.sensor_acc(m, d))
 
 
+OUT = "experiments/results/mjx_solver_iterations.json"
+
+
 def main() -> None:
+    origin = provenance(" ".join(sys.argv), {"batch": BATCH, "caps": CAPS, "scene": SceneConfig().to_dict()})
+    rows = []
     mj_model, _ = build(SceneConfig())
     key = mj_model.key("grip")
     d0 = mujoco.MjData(mj_model)
@@ -57,8 +64,11 @@ def main() -> None:
             programs.append(("step with barriers around the solver", step_with_barriers))
         for name, f in programs:
             per_app, compile_s = time_stage(f, m, batch)
+            rows.append({"iterations": iterations, "ls_iterations": ls, "program": name,
+                         "us_per_env_step": 1e6 * per_app / BATCH, "compile_s": compile_s})
             print(f"iterations {iterations} ls {ls} {name}: {1e6 * per_app / BATCH:.0f} µs per env per physics step "
                   f"(compile {compile_s:.0f} s)", flush=True)
+    write_json({"rows": rows, "provenance": origin}, OUT)
 
 
 if __name__ == "__main__":

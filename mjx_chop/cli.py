@@ -142,15 +142,14 @@ def cmd_styles(args: argparse.Namespace) -> int:
 def _grip_ik(hand: str):
     import mjx_chop
     from mjx_chop.grip.ik import GripIK
-    from mjx_chop.scene import SceneConfig, build, reduced_config
-
-    from mjx_chop.scene import build_spec
+    from mjx_chop.scene import SceneConfig, build, build_spec, reduced_config
 
     mjx_chop.enable_compilation_cache()
     SceneConfig(morphology=hand).validate()
-    m_red, info = build(reduced_config(morphology=hand))
+    # the reduced scene once, without a keyframe (the IK and the hold check set their own qpos)
+    spec_red, info = build_spec(reduced_config(morphology=hand))
+    m_red = spec_red.compile()
     m_full, _ = build(SceneConfig(morphology=hand))
-    spec_red, _ = build_spec(reduced_config(morphology=hand))
     return GripIK(m_red, info), (spec_red, m_red), m_full
 
 
