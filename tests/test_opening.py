@@ -93,6 +93,12 @@ def test_search_opens_the_sticks_better_than_a_still_hand(env, grips) -> None:
     assert np.all(np.abs(r.direction) <= bound + 1e-9)
     assert r.stick_score[0] > r.zero_stick_score[0] + 0.005, (r.stick_score, r.zero_stick_score)
     assert np.linalg.norm(r.dq_dphi) > 0.1 and 0.0 < r.fit_r2[0] <= 1.0
+    # another grip (a BO round's next candidate) reuses the compiled search
+    from mjx_chop.control.opening import _population_scores
+
+    other = dataclasses.replace(grips, ctrl_base=grips.ctrl_base + 0.001)
+    search_opening(env, other, OpeningSearch(iterations=1, population=12, elite=4))
+    assert _population_scores(env, 3)._cache_size() == 1
 
 
 def test_search_refuses_bad_settings() -> None:

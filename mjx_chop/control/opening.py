@@ -17,6 +17,7 @@ q̃(t) = q_settled + φ(t)·dq/dφ: the way the hand moves when the sticks open 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -101,8 +102,9 @@ def play_direction(env: TrackingEnv, grip: Grip, direction: jax.Array, maneuver:
     return out
 
 
+@functools.lru_cache(maxsize=8)
 def _population_scores(env: TrackingEnv, lead_steps: int):
-    """jit: (grips (leading B), directions (B, P, n_hand)) → stick score (B, P), mean over maneuvers."""
+    """(cached per env: every BO round reuses one compile) jit: (grips (leading B), directions (B, P, n_hand)) → stick score (B, P), mean over maneuvers."""
     m_idx = jnp.arange(env.n_maneuvers)
 
     def per_direction(grip, v):
@@ -112,8 +114,9 @@ def _population_scores(env: TrackingEnv, lead_steps: int):
     return jax.jit(jax.vmap(jax.vmap(per_direction, in_axes=(None, 0)), in_axes=(0, 0)))
 
 
+@functools.lru_cache(maxsize=8)
 def _hand_motion(env: TrackingEnv, lead_steps: int):
-    """jit: (grips, directions (B, n_hand)) → hand poses (B, M, T, n_hand) rad."""
+    """(cached per env) jit: (grips, directions (B, n_hand)) → hand poses (B, M, T, n_hand) rad."""
     m_idx = jnp.arange(env.n_maneuvers)
 
     def per_grip(grip, v):
