@@ -70,11 +70,16 @@ class OpeningResult(NamedTuple):
     history: np.ndarray
 
 
-def normalized_openings(env: TrackingEnv) -> np.ndarray:
-    """(M, n_ref) φ(t)/φ_max of each maneuver at the control rate (the grip's reference timing)."""
+def openings(env: TrackingEnv) -> np.ndarray:
+    """(M, n_ref) φ(t) rad of each maneuver at the control rate (the grip's reference timing)."""
     c = env.config
-    return np.stack([opening_angles(m, env.n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt) / m.max_opening
+    return np.stack([opening_angles(m, env.n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt)
                      for m in c.maneuvers])
+
+
+def normalized_openings(env: TrackingEnv) -> np.ndarray:
+    """(M, n_ref) φ(t)/φ_max of each maneuver."""
+    return openings(env) / np.array([m.max_opening for m in env.config.maneuvers])[:, None]
 
 
 def play_direction(env: TrackingEnv, grip: Grip, direction: jax.Array, maneuver: jax.Array,
@@ -128,9 +133,7 @@ def _hand_motion(env: TrackingEnv, lead_steps: int):
 def fit_opening(env: TrackingEnv, grips: Grip, hand_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """dq/dφ (B, n_hand) rad/rad, least squares of the realized displacement q(t) − q_settled
     on φ(t) over every maneuver and step, and its R² (B,). ``hand_q`` (B, M, T, n_hand)."""
-    c = env.config
-    phi = np.stack([opening_angles(m, env.n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt)
-                    for m in c.maneuvers])[:, 1:c.episode_steps + 1]  # (M, T) rad, the steps played
+    phi = openings(env)[:, 1:env.config.episode_steps + 1]  # (M, T) rad, the steps played
     displacement = hand_q - np.asarray(grips.q_hand_ref)[:, :, :1]  # (B, M, T, n_hand)
     dq = np.einsum("bmtj,mt->bj", displacement, phi) / np.sum(phi ** 2)
     residual = displacement - phi[None, :, :, None] * dq[:, None, None]
@@ -140,9 +143,7 @@ def fit_opening(env: TrackingEnv, grips: Grip, hand_q: np.ndarray) -> tuple[np.n
 
 def with_opening(env: TrackingEnv, grips: Grip, dq_dphi: np.ndarray) -> Grip:
     """The grips (leading B) with hand reference q̃(t) = q̃(0) + φ(t)·dq/dφ, dq/dφ (B, n_hand)."""
-    c = env.config
-    phi = np.stack([opening_angles(m, env.n_ref, c.scene.ctrl_dt, c.episode_steps * c.scene.ctrl_dt)
-                    for m in c.maneuvers])  # (M, n_ref) rad
+    phi = openings(env)  # (M, n_ref) rad
     settled = np.asarray(grips.q_hand_ref)[:, :, :1]  # (B, M, 1, n_hand)
     ref = settled + phi[None, :, :, None] * np.asarray(dq_dphi)[:, None, None, :]
     return dataclasses.replace(grips, q_hand_ref=jnp.asarray(ref, grips.q_hand_ref.dtype))
