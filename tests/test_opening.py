@@ -106,3 +106,53 @@ def test_search_refuses_bad_settings() -> None:
                 dict(init_std=0.0)):
         with pytest.raises(ConfigError):
             OpeningSearch(**bad).validate()
+
+
+def _driven(env, grips):
+    """The first grip with an open-loop drive along a fixed direction (rad)."""
+    v = 0.1 * np.sin(np.arange(env.action_size))[None]
+    return jax.tree.map(lambda a: a[0], with_opening(env, grips, np.zeros_like(v), v, lead_steps=3)), v[0]
+
+
+def test_drive_replays_the_searched_direction(env, grips) -> None:
+    """``Grip.drive`` played through ``drive_action`` is the open-loop opening ``play_direction``
+    plays: the same rewards step by step (a timing slip of one step would change them)."""
+    grip, v = _driven(env, grips)
+    _, full, _ = jax.jit(lambda m: play_direction(env, grip, jnp.asarray(v, jnp.float32), m, 3))(2)
+    s = env.reset(jax.random.key(0), grip, 2)
+    step = jax.jit(lambda s: env.step(s, env.drive_action(s, grip), grip))
+    rewards = []
+    for _ in range(env.config.episode_steps):
+        s = step(s)
+        rewards.append(float(s.reward))
+    # float32 rounding of the stored drive vs the product computed in place: ~1e-4 relative; a
+    # step's slip changes the reward by ~10 %
+    np.testing.assert_allclose(np.asarray(full), rewards, rtol=1e-3, atol=1e-6)
+    assert np.max(np.abs(np.asarray(grip.drive))) > 0.05  # the drive moves the hand
+
+
+def test_imitation_warm_start_plays_the_drive(env, grips) -> None:
+    """After ``Trainer.imitate`` the deterministic policy scores what its drive scores open-loop
+    (not what a still hand scores), and the regression loss fell by an order of magnitude."""
+    from mjx_chop.bench.learning import zero_policy
+    from mjx_chop.control.ppo import make_train
+
+    from conftest import TINY_PPO
+
+    grip, v = _driven(env, grips)
+    cfg = dataclasses.replace(TINY_PPO, imitation_steps=300, imitation_rollouts=24, imitation_batch=256,
+                              imitation_noise=0.3)
+    tr = make_train(env, cfg)
+    ts = jax.jit(tr.init)(jax.random.key(0), grip)  # init runs the warm start
+    plain = dataclasses.replace(cfg, imitation_steps=0)
+    ts0 = jax.jit(make_train(env, plain).init)(jax.random.key(0), grip)
+    _, losses = jax.jit(tr.imitate)(ts0, grip)
+    assert float(losses[-20:].mean()) < 0.1 * float(losses[0]), losses[::50]
+    evaluate = jax.jit(tr.evaluate)
+    imitated = float(evaluate(ts.normalizer, ts.params, grip).score)
+    still = float(evaluate(ts.normalizer, zero_policy(ts.params), grip).score)
+    _, full, _ = jax.jit(jax.vmap(lambda m: play_direction(env, grip, jnp.asarray(v, jnp.float32), m, 3)))(
+        jnp.arange(env.n_maneuvers))
+    drive_score = float(jnp.mean(jnp.sum(full, axis=1))) / env.config.episode_steps
+    assert abs(drive_score - still) > 0.02, (drive_score, still)  # the two are distinguishable
+    assert abs(imitated - drive_score) < 0.25 * abs(drive_score - still), (imitated, drive_score, still)

@@ -7,7 +7,9 @@ search and the open-loop score of its direction are recorded too); the trainer o
 ``control/ppo.py`` at the named budget; after every jitted call (``epochs_per_call`` epochs) the
 deterministic policy is scored exactly as the BO scores a grip (``Trainer.evaluate``: mean
 reward per step over the three maneuvers, 0 after a lost grip). The zero-action score is the
-same evaluation with every policy weight set to 0 (policy mean 0: the PD targets stay q*).
+same evaluation with every policy weight set to 0 (policy mean 0: the PD targets stay q*). At
+the cpu budget ``Trainer.init`` warm-starts the policy on the searched open-loop drive (curve
+point 0 is that policy); the wall time reported counts the search, the init and PPO.
 """
 from __future__ import annotations
 
@@ -39,9 +41,7 @@ def feed_forward(env: TrackingEnv, grip, scale: float) -> dict:
 
         def body(carry, t):
             s, alive = carry
-            target = scale * dq[maneuver, t]
-            a = (target - (1 - c.action_filter) * s.info["delta"]) / (c.action_filter * c.action_scale)
-            nxt = env.step(s, a, grip)
+            nxt = env.step(s, env.action_for(scale * dq[maneuver, t], s.info["delta"]), grip)
             terms = {k: nxt.metrics[k] for k in nxt.metrics if k.startswith("reward/")}
             out = (nxt.reward * alive, alive, terms)
             alive = alive * (1.0 - nxt.done * (1.0 - nxt.info["truncation"]))
@@ -83,7 +83,8 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
     t_search = time.perf_counter()
     opening = search_opening(env, static, search, progress=True)
     search_s = time.perf_counter() - t_search
-    grip = jax.tree.map(lambda a: a[0], with_opening(env, static, opening.dq_dphi))
+    grip = jax.tree.map(lambda a: a[0], with_opening(env, static, opening.dq_dphi, opening.direction,
+                                                     search.lead_steps))
     open_loop = open_loop_opening(env, grip, opening.direction[0], search.lead_steps)
     print(f"opening search ({search_s:.0f} s): stick score {opening.zero_stick_score[0]:.4f} (still hand) → "
           f"{opening.stick_score[0]:.4f}; its direction played open-loop scores {open_loop['score']:.4f}")
@@ -91,7 +92,9 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
     init = jax.jit(tr.init)
     run_epochs = jax.jit(tr.run_epochs)
     evaluate = jax.jit(tr.evaluate)
-    ts = init(jax.random.key(seed), grip)
+    t_init = time.perf_counter()
+    ts = jax.block_until_ready(init(jax.random.key(seed), grip))  # with the imitation warm start, if configured
+    init_s = time.perf_counter() - t_init
     zero = evaluate(ts.normalizer, zero_policy(ts.params), grip)
     zero_score = float(zero.score)
     reference_play = [feed_forward(env, grip, s) for s in (0.0, 0.5, 1.0)]
@@ -100,7 +103,9 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
               + ", ".join(f"{k.split('/')[1]} {v:.3f}" for k, v in r["mean_terms"].items()))
     curve = [{"epoch": 0, "env_steps": 0, "wall_s": 0.0, "eval_score": float(evaluate(ts.normalizer, ts.params, grip).score)}]
     train_reward: list[float] = []
-    print(f"zero-action score {zero_score:.4f} (per maneuver {np.round(np.asarray(zero.per_maneuver), 4).tolist()})")
+    print(f"zero-action score {zero_score:.4f} (per maneuver {np.round(np.asarray(zero.per_maneuver), 4).tolist()}); "
+          f"policy at the start of PPO {curve[0]['eval_score']:.4f} (init {init_s:.0f} s"
+          f"{', imitation warm start' if cfg.imitation_steps else ''})")
     t0 = time.perf_counter()
     n_calls = cfg.num_epochs // cfg.epochs_per_call
     for call in range(n_calls):
@@ -121,7 +126,8 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
               flush=True)
     final = curve[-1]["eval_score"]
     result = {"trained_score": final, "zero_action_score": zero_score, "ratio": final / max(zero_score, 1e-9),
-              "initial_score": curve[0]["eval_score"], "train_wall_s": curve[-1]["wall_s"], "budget": budget,
+              "initial_score": curve[0]["eval_score"], "train_wall_s": curve[-1]["wall_s"],
+              "init_wall_s": init_s, "total_wall_s": search_s + init_s + curve[-1]["wall_s"], "budget": budget,
               "seed": seed, "curve": curve, "train_reward_per_epoch": train_reward,
               "zero_action_per_maneuver": np.asarray(zero.per_maneuver).tolist(),
               "hand_reference_open_loop": reference_play,
@@ -134,7 +140,8 @@ def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/resul
               "open_loop_opening": open_loop,
               "provenance": origin}
     print(f"trained score {final:.4f} vs zero-action {zero_score:.4f}: ratio {result['ratio']:.2f} "
-          f"({result['train_wall_s']:.0f} s of training)")
+          f"({result['total_wall_s']:.0f} s: opening search {search_s:.0f}, init {init_s:.0f}, PPO "
+          f"{result['train_wall_s']:.0f})")
     if out:
         write_json(result, out)
         plot(result, out.replace(".json", ".png"))

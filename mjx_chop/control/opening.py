@@ -94,8 +94,7 @@ def play_direction(env: TrackingEnv, grip: Grip, direction: jax.Array, maneuver:
     def body(carry, t):
         s, alive = carry
         target = direction * phi[maneuver, jnp.minimum(t + lead_steps, env.n_ref - 1)]
-        action = (target - (1.0 - c.action_filter) * s.info["delta"]) / (c.action_filter * c.action_scale)
-        nxt = env.step(s, action, grip)
+        nxt = env.step(s, env.action_for(target, s.info["delta"]), grip)
         ok = (nxt.reward > 0).astype(jnp.float32)
         sticks = ok * jnp.exp(sum(nxt.metrics[f"reward/{k}"] for k in stick_terms))
         out = (sticks * alive, nxt.reward * alive, nxt.pipeline_state.qpos[env.base.hand_qadr])
@@ -141,12 +140,21 @@ def fit_opening(env: TrackingEnv, grips: Grip, hand_q: np.ndarray) -> tuple[np.n
     return dq, r2
 
 
-def with_opening(env: TrackingEnv, grips: Grip, dq_dphi: np.ndarray) -> Grip:
-    """The grips (leading B) with hand reference q̃(t) = q̃(0) + φ(t)·dq/dφ, dq/dφ (B, n_hand)."""
+def with_opening(env: TrackingEnv, grips: Grip, dq_dphi: np.ndarray, direction: np.ndarray | None = None,
+                 lead_steps: int = OpeningSearch.lead_steps) -> Grip:
+    """The grips (leading B) with hand reference q̃(t) = q̃(0) + φ(t)·dq/dφ, dq/dφ (B, n_hand), and,
+    given the searched ``direction`` (B, n_hand) rad, its open-loop drive δq(t) = v·φ(t + lead)/φ_max
+    (``Grip.drive``, what ``play_direction`` plays)."""
     phi = openings(env)  # (M, n_ref) rad
     settled = np.asarray(grips.q_hand_ref)[:, :, :1]  # (B, M, 1, n_hand)
     ref = settled + phi[None, :, :, None] * np.asarray(dq_dphi)[:, None, None, :]
-    return dataclasses.replace(grips, q_hand_ref=jnp.asarray(ref, grips.q_hand_ref.dtype))
+    out = dataclasses.replace(grips, q_hand_ref=jnp.asarray(ref, grips.q_hand_ref.dtype))
+    if direction is not None:
+        norm = normalized_openings(env)
+        led = norm[:, np.minimum(np.arange(env.n_ref) + lead_steps, env.n_ref - 1)]  # (M, n_ref)
+        drive = led[None, :, :, None] * np.asarray(direction)[:, None, None, :]
+        out = dataclasses.replace(out, drive=jnp.asarray(drive, grips.drive.dtype))
+    return out
 
 
 def cross_entropy_maximize(score: Callable[[np.ndarray], np.ndarray], batch: int, dim: int, bound: float,

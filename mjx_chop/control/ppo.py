@@ -83,6 +83,15 @@ class PPOConfig:
     lr_scale_min: float = 0.01
     lr_scale_max: float = 10.0
     stagger_starts: bool = True  # spread the envs' start phases over the episode (see make_train.stagger)
+    # Imitation warm start (``Trainer.imitate``, run by ``init``): the policy mean is first regressed
+    # on the grip's open-loop drive (``Grip.drive``) along imitation_rollouts noisy rollouts of it
+    # (imitation_noise: action-unit std of the noise that spreads the visited states), in
+    # imitation_steps Adam steps of imitation_batch samples; 0 steps → off.
+    imitation_steps: int = 0
+    imitation_rollouts: int = 258
+    imitation_noise: float = 0.3
+    imitation_lr: float = 1e-3
+    imitation_batch: int = 1024
 
     @property
     def samples_per_epoch(self) -> int:
@@ -97,6 +106,12 @@ class PPOConfig:
                      "updates_per_epoch"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if self.imitation_steps < 0 or self.imitation_rollouts < 1 or self.imitation_batch < 1:
+            raise ConfigError(f"imitation_steps={self.imitation_steps} must be ≥ 0, imitation_rollouts="
+                              f"{self.imitation_rollouts} and imitation_batch={self.imitation_batch} ≥ 1")
+        if not self.imitation_noise >= 0 or not self.imitation_lr > 0:
+            raise ConfigError(f"imitation_noise={self.imitation_noise} must be ≥ 0 and imitation_lr="
+                              f"{self.imitation_lr} > 0")
         if self.kl_target is not None and not self.kl_target > 0:
             raise ConfigError(f"kl_target={self.kl_target!r} must be > 0 (or None: a fixed learning rate)")
         if not self.kl_adapt > 1 or not 0 < self.lr_scale_min <= 1 <= self.lr_scale_max:
@@ -116,21 +131,24 @@ def paper_budget(**changes: Any) -> PPOConfig:
 
 
 def cpu_budget(**changes: Any) -> PPOConfig:
-    """Large-batch PPO for a 2-core CPU, under 10 minutes per grip on the native backend:
-    256 envs × 32 steps = 8192 samples per epoch, 176 epochs (1.44 M samples), 8 minibatches of
-    1024 per pass, 4 passes; σ 0.3 → 0.1 in action units (0.015 → 0.005 rad of PD target before
-    the env's low-pass filter; held grips keep their sticks at 0.01 rad,
+    """Large-batch PPO for a 2-core CPU, under 10 minutes per grip on the native backend (the
+    physical opening's search included): an imitation warm start on the grip's open-loop drive
+    (258 noisy rollouts, 400 Adam steps: the policy starts at the drive's score), then 256 envs ×
+    32 steps = 8192 samples per epoch, 96 epochs (0.79 M samples), 8 minibatches of 1024 per
+    pass, 4 passes; σ 0.3 → 0.1 in action units (0.015 → 0.005 rad of PD target before the env's
+    low-pass filter; held grips keep their sticks at 0.01 rad,
     experiments/results/grip_robustness.json). Chosen by measured learning on the standard grip
-    with its physical hand reference (96-epoch trials, deterministic score 0.250 at zero action;
-    notes of issue 11): γ 0.95 and λ 0.9 (at the paper's 0.99 / 0.95 the score stayed at the
-    zero-action level at lr 1e-4 and dropped to 0.11–0.16 within 8–48 epochs at 3e-4 – 5e-4); a KL-adaptive policy step around lr 2e-4 with
-    kl_target 0.1 (fixed 2e-4 rose to 0.291 by epoch 72, then the KL went 1.4 → 9 and the score
-    fell to 0.226; adaptive 0.1 rose steadily to 0.300 at epoch 96, 0.25 to 0.262 at epoch 48);
-    2 value-only warm-up epochs."""
-    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=176, epochs_per_call=8,
+    with its physical hand reference (deterministic score 0.260 at zero action; notes of issue
+    11): γ 0.95 and λ 0.9 (at the paper's 0.99 / 0.95 the score stayed at the zero-action level
+    at lr 1e-4 and dropped to 0.11–0.16 within 8–48 epochs at 3e-4 – 5e-4); a KL-adaptive policy
+    step around lr 2e-4 with kl_target 0.1 (fixed 2e-4 rose to 0.291 by epoch 72, then the KL went
+    1.4 → 9 and the score fell to 0.226; adaptive 0.1 rose steadily); 2 value-only warm-up
+    epochs. Without the warm start 176 epochs reached 0.338; with it 96 epochs reached 0.394
+    from the drive's 0.352."""
+    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8,
                      minibatch_size=1024, updates_per_epoch=4, discount=0.95, gae_lambda=0.9,
                      lr_policy=2e-4, lr_value=1e-3, kl_target=0.1, policy_warmup_epochs=2,
-                     sigma_start=0.3, sigma_end=0.1, sigma_decay_steps=256 * 32 * 176)
+                     sigma_start=0.3, sigma_end=0.1, sigma_decay_steps=256 * 32 * 96, imitation_steps=400)
     return dataclasses.replace(base, **changes)
 
 
@@ -178,6 +196,7 @@ class Trainer(NamedTuple):
     config: PPOConfig
     network: ppo_networks.PPONetworks
     init: Callable
+    imitate: Callable
     run_epochs: Callable
     train: Callable
     evaluate: Callable
@@ -271,7 +290,56 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         """The start state of each env's own maneuver."""
         return jax.tree.map(lambda a: a[s.info["maneuver"]], first)
 
+    def demonstrate(key: jax.Array, grip: Grip, physics: PhysicsParams | None):
+        """Rollouts of the grip's drive with Gaussian noise on its actions (equal numbers per
+        maneuver): observations (N, obs), the drive's action at each (N, act) and alive (N,)."""
+        m = env.n_maneuvers
+        which = jnp.arange(c.imitation_rollouts) % m
+
+        def rollout(maneuver, k):
+            start = env.reset(k, grip, maneuver, physics)
+
+            def body(carry, kk):
+                s, alive = carry
+                expert = env.drive_action(s, grip)
+                noisy = expert + c.imitation_noise * jax.random.normal(kk, expert.shape)
+                nxt = env.step(s, noisy, grip, physics)
+                return (nxt, alive * (1.0 - nxt.done)), (s.obs, expert, alive)
+
+            return jax.lax.scan(body, (start, jnp.ones(())), jax.random.split(k, env.config.episode_steps))[1]
+
+        obs, actions, alive = jax.vmap(rollout)(which, jax.random.split(key, c.imitation_rollouts))
+        return jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), (obs, actions, alive))
+
+    def imitate(ts: TrainState, grip: Grip, physics: PhysicsParams | None = None):
+        """Warm start: the observation statistics take in the demonstration, then the policy mean
+        regresses on the drive's actions (mean squared error per action dimension, alive samples).
+        Returns (state, losses (imitation_steps,))."""
+        key, k_demo, k_fit = jax.random.split(ts.key, 3)
+        obs, actions, alive = demonstrate(k_demo, grip, physics)
+        normalizer = ts.normalizer
+        if c.normalize_observations:
+            normalizer = running_statistics.update(normalizer, obs, std_min_value=c.obs_std_min)
+        opt = optax.adam(c.imitation_lr)
+
+        def loss(policy, idx):
+            mean = policy_mean(normalizer, ts.params.replace(policy=policy), obs[idx])
+            w = alive[idx]
+            return jnp.sum(w[:, None] * (mean - actions[idx]) ** 2) / (jnp.maximum(jnp.sum(w), 1.0) * act_size)
+
+        def fit(carry, k):
+            policy, opt_state = carry
+            value, grads = jax.value_and_grad(loss)(policy, jax.random.randint(k, (c.imitation_batch,), 0, obs.shape[0]))
+            updates, opt_state = opt.update(grads, opt_state, policy)
+            return (optax.apply_updates(policy, updates), opt_state), value
+
+        policy = ts.params.policy
+        (policy, _), losses = jax.lax.scan(fit, (policy, opt.init(policy)), jax.random.split(k_fit, c.imitation_steps))
+        return ts.replace(params=ts.params.replace(policy=policy), normalizer=normalizer, key=key), losses
+
     def init(key: jax.Array, grip: Grip, physics: PhysicsParams | None = None) -> TrainState:
+        """Networks, optimizer, the envs' staggered starts; with ``imitation_steps`` > 0 the
+        policy is warm-started on the grip's drive (``imitate``)."""
         k_pol, k_val, k_env, k_state = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(policy=network.policy_network.init(k_pol),
                                              value=network.value_network.init(k_val))
@@ -292,10 +360,13 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
             env_state = stagger(env_state, first, grip, k_phase, physics, env_physics)
         if c.normalize_observations:  # the first epoch's policy already sees normalized observations
             normalizer = running_statistics.update(normalizer, env_state.obs, std_min_value=c.obs_std_min)
-        return TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
-                          env_state=env_state, env_physics=env_physics, first_states=first, key=k_state,
-                          env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32),
-                          lr_scale=jnp.ones((), jnp.float32))
+        ts = TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
+                        env_state=env_state, env_physics=env_physics, first_states=first, key=k_state,
+                        env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32),
+                        lr_scale=jnp.ones((), jnp.float32))
+        if c.imitation_steps > 0:
+            ts = imitate(ts, grip, physics)[0]
+        return ts
 
     def unroll(ts: TrainState, grip: Grip, params, key: jax.Array, physics):
         def one(carry, k):
@@ -458,6 +529,6 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         return EvalResult(score=jnp.mean(per), per_maneuver=per, survived=survived, terms=terms,
                           qpos=jnp.swapaxes(qpos, 0, 1))
 
-    return Trainer(config=c, network=network, init=init, run_epochs=run_epochs, train=train,
+    return Trainer(config=c, network=network, init=init, imitate=imitate, run_epochs=run_epochs, train=train,
                    evaluate=evaluate, policy_mean=policy_mean)
 

@@ -126,7 +126,10 @@ class Grip:
     applied to the settled pair (palm frame); ``valid`` (M,): 0 where the sticks fell out while
     the grip settled (such a start ends at once with reward 0);
     ``contact_local`` (F, 3): desired contact point of each finger in its stick's frame (m);
-    ``contact_stick`` (F,) int: 0 = upper, 1 = lower; ``contact_mask`` (F,): 1 where touching.
+    ``contact_stick`` (F,) int: 0 = upper, 1 = lower; ``contact_mask`` (F,): 1 where touching;
+    ``drive`` (M, T+pad, n_hand): δq(t) rad, the hand PD-target offsets of an open-loop motion that
+    opens the sticks (the physical opening's search, ``control/opening.py``); the trainer's
+    imitation warm start demonstrates it (``PPOConfig.imitation_steps``). Zeros: no drive.
     """
 
     init_qpos: jax.Array
@@ -138,6 +141,7 @@ class Grip:
     contact_local: jax.Array
     contact_stick: jax.Array
     contact_mask: jax.Array
+    drive: jax.Array
 
 
 class TrackingEnv:
@@ -192,7 +196,8 @@ class TrackingEnv:
         return Grip(init_qpos=z((m, self.mj_model.nq)), ctrl_base=z((m, self.mj_model.nu)),
                     q_hand_ref=z((m, n, len(self.info.hand_joints))), ref_stick_pos=z((m, n, 2, 3)),
                     ref_stick_quat=z((m, n, 2, 4)), valid=z((m,)), contact_local=z((f, 3)),
-                    contact_stick=z((f,), jnp.int32), contact_mask=z((f,)))
+                    contact_stick=z((f,), jnp.int32), contact_mask=z((f,)),
+                    drive=z((m, n, len(self.info.hand_joints))))
 
     # ------------------------------------------------------------------ pure pieces
     def sticks(self, p) -> tuple[jax.Array, jax.Array]:
@@ -289,6 +294,18 @@ class TrackingEnv:
         c = self.config
         a = jnp.clip(action, -c.action_limit, c.action_limit) * c.action_scale
         return delta + c.action_filter * (a - delta)
+
+    def action_for(self, target: jax.Array, delta: jax.Array) -> jax.Array:
+        """The action (n_hand,) whose filtered δq moves from ``delta`` onto ``target`` (rad) in one
+        step, clipped at the action limit (the inverse of ``filtered_delta``)."""
+        c = self.config
+        a = (target - (1.0 - c.action_filter) * delta) / (c.action_filter * c.action_scale)
+        return jnp.clip(a, -c.action_limit, c.action_limit)
+
+    def drive_action(self, state: State, grip: Grip) -> jax.Array:
+        """The action that plays the grip's open-loop ``drive`` from ``state`` (its next step's δq)."""
+        t = jnp.minimum(state.info["t"] + 1, self.n_ref - 1)
+        return self.action_for(grip.drive[state.info["maneuver"], t], state.info["delta"])
 
     def ctrl(self, delta: jax.Array, grip: Grip, maneuver: jax.Array) -> jax.Array:
         """PD targets (rad, (nu,)): q* of the maneuver plus δq on the hand, clipped to the ranges."""
@@ -411,6 +428,7 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         contact_local=jnp.asarray(local, f32),
         contact_stick=jnp.asarray(stick, jnp.int32),
         contact_mask=jnp.asarray(contacts > 0, f32),
+        drive=jnp.zeros((len(c.maneuvers), n_ref, len(q_hand)), f32),
     )
 
 

@@ -23,7 +23,8 @@ def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray, ha
                   search: OpeningSearch = OpeningSearch(), progress: bool = False) -> tuple[Grip, Any]:
     """IK for a batch of contact layouts ``xs`` (B, N) m → the stacked ``Grip`` (leading B) and
     the IK result (numpy). ``hand_reference``: "physical" → q̃_hand opens the way the hand moves
-    when the sticks open in the simulator (``control.opening.search_opening``, ``search``);
+    when the sticks open in the simulator (``control.opening.search_opening``, ``search``), and
+    ``Grip.drive`` holds the searched open-loop motion (the trainer's imitation warm start);
     "ik" → the grip IK's kinematic opening (``grip.opening``); "static" → the settled pose."""
     if hand_reference not in HAND_REFERENCES:
         raise unknown("hand_reference", hand_reference, HAND_REFERENCES)
@@ -39,7 +40,8 @@ def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray, ha
                                opening[i] if hand_reference == "ik" else None))
     grips = stack_grips(grips)
     if hand_reference == "physical":
-        grips = with_opening(env, grips, search_opening(env, grips, search, progress).dq_dphi)
+        found = search_opening(env, grips, search, progress)
+        grips = with_opening(env, grips, found.dq_dphi, found.direction, search.lead_steps)
     return grips, jax.tree.map(np.asarray, result)
 
 
