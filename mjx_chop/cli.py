@@ -8,7 +8,7 @@ import sys
 import time
 from collections.abc import Sequence
 
-from mjx_chop.errors import ConfigError
+from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.io import provenance, write_json
 
 MODELS_DIR = "models"
@@ -112,8 +112,6 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     impls = args.impl.split(",")
     for i in impls:
         if i not in IMPLS:
-            from mjx_chop.errors import unknown
-
             raise unknown("impl", i, IMPLS)
     batches = None
     if args.quick:
@@ -422,6 +420,26 @@ def cmd_planner_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tasks(args: argparse.Namespace) -> int:
+    """Relocation tasks from the task distribution, planned in batches: npz + JSON index."""
+    import mjx_chop
+    from mjx_chop.planner.plan import BUDGETS, Planner
+    from mjx_chop.planner.tasks import TaskDistribution, generate, save_tasks
+
+    mjx_chop.enable_compilation_cache()
+    if args.n < 1 or args.chunk < 1:
+        raise ConfigError(f"--n {args.n} and --chunk {args.chunk} must be ≥ 1")
+    if args.budget not in BUDGETS:
+        raise unknown("planner budget", args.budget, BUDGETS)
+    dist = TaskDistribution()
+    batch = generate(Planner.from_shipped(BUDGETS[args.budget]), args.n, args.seed, dist, args.chunk, progress=True)
+    npz, index = save_tasks(args.out, batch, dist, args.seed, " ".join(sys.argv))
+    print(f"{int(round(batch['planned_share'] * args.n))} of {args.n} queries planned "
+          f"({100 * batch['planned_share']:.1f} %; {batch['status_counts']}), {batch['plans_per_s']:.0f} plans/s "
+          f"batched ({batch['chunk']} per call, first call {batch['first_call_s']:.0f} s); written {npz}, {index}")
+    return 0
+
+
 def cmd_bench_plan(args: argparse.Namespace) -> int:
     from mjx_chop.bench import plan as bench_plan
 
@@ -537,6 +555,11 @@ def build_parser() -> argparse.ArgumentParser:
     _simple(sub, "bench-plan", "planner latency p50/p95, stages, compile, vs a numpy/scipy baseline", cmd_bench_plan,
             (("--queries",), {"type": int, "default": 20, "help": "random planning queries"}),
             (("--budget",), {"default": "fast", "help": "planner budget: fast or fine"}), out("bench_plan.json"))
+    _simple(sub, "tasks", "relocation tasks from the task distribution, planned in batches (npz + JSON index)",
+            cmd_tasks, (("--n",), {"type": int, "default": 100, "help": "queries to plan"}),
+            (("--chunk",), {"type": int, "default": 64, "help": "queries per batched planner call"}),
+            (("--budget",), {"default": "fast", "help": "planner budget: fast or fine"}), seed,
+            (("--out",), {"default": os.path.join(RESULTS_DIR, "tasks"), "help": "folder for tasks.{npz,json}"}))
     s = sub.add_parser("sweep", help="contact-parameter sweep: K settings × S seeds trained as one program")
     s.add_argument("--param", required=True, help="solimp, impratio, friction, solref or noslip")
     s.add_argument("--values", default=None,

@@ -294,3 +294,51 @@ def test_cli_plan_and_refusal(tmp_path) -> None:
     assert traj["arm_q"].shape[1] == 7
     bad = subprocess.run(cmd[:7] + ["0.05"] + cmd[8:], capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "out of range" in bad.stderr and "Traceback" not in bad.stderr
+
+
+# ------------------------------------------------------------------ batched task generation
+def test_task_queries_follow_the_distribution() -> None:
+    from mjx_chop.planner.tasks import TaskDistribution, sample_queries
+
+    dist = TaskDistribution()
+    start = (jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), jnp.zeros(7))
+    q = sample_queries(jax.random.key(3), 200, start, dist)
+    for name, region in (("object_pos", dist.object_region), ("target_pos", dist.target_region)):
+        p = np.asarray(getattr(q, name))
+        assert np.all((p[:, 0] >= region[0][0]) & (p[:, 0] <= region[0][1]))
+        assert np.all((p[:, 1] >= region[1][0]) & (p[:, 1] <= region[1][1]))
+    move = np.linalg.norm(np.asarray(q.target_pos - q.object_pos)[:, :2], axis=1)
+    assert np.mean(move >= dist.min_move) > 0.99
+    # objects rest on the table: CoM height = rest height of each shape
+    from mjx_chop.planner.grasp import rest_height
+
+    np.testing.assert_allclose(np.asarray(q.object_pos[:, 2]), np.asarray(rest_height(q.shape)))
+    again = sample_queries(jax.random.key(3), 200, start, dist)
+    np.testing.assert_array_equal(np.asarray(again.target_pos), np.asarray(q.target_pos))
+    with pytest.raises(ConfigError, match="not a rectangle on the table"):
+        TaskDistribution(object_region=((0.1, 0.05), (0.0, 0.1))).validate()
+
+
+def test_batched_planning_matches_single_plans_and_saves(planner, start, tmp_path) -> None:
+    """Plans of a vmapped batch equal the one-query planner's on the same queries and keys; the
+    saved tasks hold only the ok plans, in the planner's fixed length."""
+    from mjx_chop.planner.tasks import TaskDistribution, generate, sample_queries, save_tasks
+
+    batch = generate(planner, 3, seed=0, chunk=2)  # 2 calls of 2 (the second padded): one compile
+    assert batch["compiles"] == 1 and len(batch["results"].status) == 3
+    q = sample_queries(jax.random.fold_in(jax.random.key(0), 0), 3, start)
+    keys = jax.random.split(jax.random.fold_in(jax.random.key(0), 1), 3)
+    for i in (0, 2):
+        single = planner.plan_jitted(planner.params, jax.tree.map(lambda a: a[i], q), keys[i])
+        assert int(single.status) == int(batch["results"].status[i])
+        np.testing.assert_allclose(np.asarray(single.trajectory.stick_pos),
+                                   np.asarray(batch["results"].trajectory.stick_pos[i]), atol=2e-4)
+    ok = int(np.sum(np.asarray(batch["results"].status) == 0))
+    if ok:
+        npz, index = save_tasks(str(tmp_path), batch, TaskDistribution(), 0)
+        with np.load(npz, allow_pickle=False) as z:
+            assert z["arm_q"].shape == (ok, planner.config.max_steps, 7) and z["n_steps"].shape == (ok,)
+        import json
+
+        meta = json.load(open(index))
+        assert meta["planned"] == ok and len(meta["tasks"]) == ok and "provenance" in meta

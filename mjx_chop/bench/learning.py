@@ -72,11 +72,12 @@ def open_loop_opening(env: TrackingEnv, grip, direction: np.ndarray, lead_steps:
 
 
 def run(budget: str = "cpu", seed: int = 0, out: str | None = "experiments/results/tracking_learns.json",
-        command: str = "", search: OpeningSearch = OpeningSearch()) -> dict:
+        command: str = "", search: OpeningSearch = OpeningSearch(), ppo_changes: dict | None = None) -> dict:
+    """Train and score; ``ppo_changes`` overrides fields of the named budget (for trials)."""
     from mjx_chop.jobs.grips import default_grip
 
     env = TrackingEnv(TrackingConfig())
-    cfg = ppo_budget(budget)
+    cfg = ppo_budget(budget, **(ppo_changes or {}))
     origin = provenance(command, {"ppo": cfg.__dict__, "tracking": env.config.to_dict(),
                                   "opening_search": dataclasses.asdict(search)})  # the code at start
     static = stack_grips([default_grip(env, "standard", hand_reference="static")])
