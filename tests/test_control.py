@@ -130,6 +130,10 @@ def test_ppo_config_refusals() -> None:
     from mjx_chop.control.ppo import budget
     with pytest.raises(ConfigError, match="budget"):
         budget("gpu-please")
+    with pytest.raises(ConfigError, match="imitation_steps=-1 must be ≥ 0"):
+        PPOConfig(imitation_steps=-1).validate()
+    with pytest.raises(ConfigError, match="imitation_noise=-0.1 must be ≥ 0"):
+        PPOConfig(imitation_noise=-0.1).validate()
 
 
 def test_kl_adaptive_policy_step(env, grip) -> None:

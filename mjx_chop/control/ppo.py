@@ -134,8 +134,8 @@ def cpu_budget(**changes: Any) -> PPOConfig:
     """Large-batch PPO for a 2-core CPU, under 10 minutes per grip on the native backend (the
     physical opening's search included): an imitation warm start on the grip's open-loop drive
     (258 noisy rollouts, 400 Adam steps: the policy starts at the drive's score), then 256 envs ×
-    32 steps = 8192 samples per epoch, 104 epochs (0.85 M samples), 8 minibatches of 1024 per
-    pass, 4 passes; σ 0.3 → 0.2 in action units (0.015 → 0.01 rad of PD target before the env's
+    32 steps = 8192 samples per epoch, 96 epochs (0.79 M samples), 8 minibatches of 1024 per
+    pass, 4 passes; σ 0.3 → 0.1 in action units (0.015 → 0.005 rad of PD target before the env's
     low-pass filter; held grips keep their sticks at 0.01 rad,
     experiments/results/grip_robustness.json). Chosen by measured learning on the standard grip
     with its physical hand reference (deterministic score 0.260 at zero action; notes of issue
@@ -144,12 +144,14 @@ def cpu_budget(**changes: Any) -> PPOConfig:
     step around lr 2e-4 with kl_target 0.1 (fixed 2e-4 rose to 0.291 by epoch 72, then the KL went
     1.4 → 9 and the score fell to 0.226; adaptive 0.1 rose steadily; 0.2 after the warm start:
     0.386 at epoch 88 against 0.392); 2 value-only warm-up epochs. Warm-started, 96 epochs with
-    σ → 0.1 ended at 0.382 and 0.394 (two random streams), → 0.2 at 0.387, σ 0.3 constant at 0.339
-    (its deterministic score swung 0.33–0.38); without the warm start 176 epochs reached 0.338."""
-    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=104, epochs_per_call=8,
+    σ → 0.1 ended at 0.382 and 0.394 (two random streams), curves rising to the end; σ → 0.2 at
+    0.387 (96 epochs) and, over 104 epochs, 0.387 at epoch 96 then 0.333 (one maneuver's
+    deterministic rollout fell to 0.23); σ 0.3 constant 0.339 (swinging 0.33–0.38). Without the
+    warm start 176 epochs reached 0.338."""
+    base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8,
                      minibatch_size=1024, updates_per_epoch=4, discount=0.95, gae_lambda=0.9,
                      lr_policy=2e-4, lr_value=1e-3, kl_target=0.1, policy_warmup_epochs=2,
-                     sigma_start=0.3, sigma_end=0.2, sigma_decay_steps=256 * 32 * 104, imitation_steps=400)
+                     sigma_start=0.3, sigma_end=0.1, sigma_decay_steps=256 * 32 * 96, imitation_steps=400)
     return dataclasses.replace(base, **changes)
 
 
