@@ -11,9 +11,11 @@ from mjx_chop.bench.plan_numpy import plan_numpy
 from mjx_chop.io import provenance, write_json
 from mjx_chop.planner.plan import BUDGETS, STATUS, Planner, make_query
 from mjx_chop.planner.run import random_queries, stage_latency, start_state
+from mjx_chop.planner.tasks import generate
 
 
 OBSTACLE_RADIUS = 0.015  # m
+TASK_QUERIES, TASK_CHUNK = 256, 64  # batched planning of the relocation task distribution
 
 
 def obstacle_beside(xy, tgt) -> list[float]:
@@ -60,8 +62,14 @@ def run(n_queries: int, out: str, budget: str = "fast", n_baseline: int = 5, rep
         base.append(plan_numpy(planner, queries[i], seed=i))
         base_ms.append(1e3 * (time.perf_counter() - t))
     jax_same = ms[ok_idx]
+    # Queries from the relocation task distribution (planner/tasks.py), planned in batches
+    tasks = generate(planner, TASK_QUERIES, seed=0, chunk=TASK_CHUNK)
     report = {
         "device": str(jax.devices()[0]), "budget": budget, "queries": n_queries,
+        "planned_share": tasks["planned_share"], "batched_plans_per_s": tasks["plans_per_s"],
+        "task_distribution": {"queries": TASK_QUERIES, "chunk": TASK_CHUNK, "status_counts": tasks["status_counts"],
+                              "first_call_s": tasks["first_call_s"], "compiles": tasks["compiles"],
+                              "single_query_plans_per_s": float(1e3 / np.median(ms))},
         "compile_s": compile_s, "plan_p50_ms": float(np.median(ms)), "plan_p95_ms": float(np.percentile(ms, 95)),
         "stage_p50_ms": stage_p50, "stage_compile_s": stage_compile,
         "compiles_for_all_queries": int(planner.plan_jitted._cache_size()),
@@ -78,6 +86,8 @@ def run(n_queries: int, out: str, budget: str = "fast", n_baseline: int = 5, rep
           f" ms, p95 {report['plan_p95_ms']:.1f} ms over {n_queries} queries ({report['compiles_for_all_queries']}"
           f" compile); statuses {report['status_counts']}")
     print("stages p50 ms (each jitted alone): " + ", ".join(f"{k} {v:.1f}" for k, v in stage_p50.items()))
+    print(f"task distribution: {100 * tasks['planned_share']:.1f} % of {TASK_QUERIES} queries plan "
+          f"({tasks['status_counts']}); batched {tasks['plans_per_s']:.0f} plans/s at {TASK_CHUNK} per call")
     print(f"numpy/scipy planner on {len(ok_idx)} fully planned queries: p50 {report['numpy_scipy']['p50_ms']:.0f} ms "
           f"→ jitted planner is {report['ratio_numpy_over_jax_p50']:.0f}× faster; written to {out}")
     return report

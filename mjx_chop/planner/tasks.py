@@ -34,8 +34,13 @@ class TaskDistribution:
     Objects rest in their canonical pose with a yaw uniform in ``yaw_range`` (rad); starts and
     goals are uniform in their rectangles, at least ``min_move`` m apart (resampled otherwise)."""
 
-    object_region: tuple[tuple[float, float], tuple[float, float]] = ((0.02, 0.14), (-0.06, 0.08))
-    target_region: tuple[tuple[float, float], tuple[float, float]] = ((-0.04, 0.1), (-0.04, 0.1))
+    # Chosen by measurement (512 queries, no other objects; `mjx-chop plan`'s regions planned 84 %):
+    # objects beyond x = 0.10 m ended "no reachable grasp" in 41 % of queries; goals with x or y
+    # below −0.02 m most often "target unreachable". Here 92.4 % plan; shrinking further, to x ∈
+    # [0.03, 0.085], y ∈ [−0.04, 0.06] and goals in [0, 0.09]², gave only 94.5 %: the remaining
+    # failures are spread over the regions (the planner's candidates, not the distribution).
+    object_region: tuple[tuple[float, float], tuple[float, float]] = ((0.02, 0.10), (-0.06, 0.08))
+    target_region: tuple[tuple[float, float], tuple[float, float]] = ((-0.02, 0.1), (-0.02, 0.1))
     yaw_range: tuple[float, float] = (-0.5 * np.pi, 0.5 * np.pi)
     min_move: float = 0.03
 
