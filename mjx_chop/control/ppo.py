@@ -342,7 +342,7 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
 
     def init(key: jax.Array, grip: Grip, physics: PhysicsParams | None = None) -> TrainState:
         """Networks, optimizer, the envs' staggered starts; with ``imitation_steps`` > 0 the
-        policy is warm-started on the grip's drive (``imitate``)."""
+        policy is warm-started on the grip's drive (``imitate``) unless the drive is all zeros."""
         k_pol, k_val, k_env, k_state = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(policy=network.policy_network.init(k_pol),
                                              value=network.value_network.init(k_val))
@@ -368,7 +368,11 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
                         env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32),
                         lr_scale=jnp.ones((), jnp.float32))
         if c.imitation_steps > 0:
-            ts = imitate(ts, grip, physics)[0]
+            # a grip without a drive ("ik" and "static" hand references) has nothing to imitate:
+            # it keeps the initial policy and statistics (selected, so the program is the same)
+            imitated = imitate(ts, grip, physics)[0]
+            has_drive = jnp.any(grip.drive != 0)
+            ts = jax.tree.map(lambda a, b: jnp.where(has_drive, a, b), imitated, ts)
         return ts
 
     def unroll(ts: TrainState, grip: Grip, params, key: jax.Array, physics):
