@@ -427,8 +427,6 @@ def cmd_tasks(args: argparse.Namespace) -> int:
     from mjx_chop.planner.tasks import TaskDistribution, generate, save_tasks
 
     mjx_chop.enable_compilation_cache()
-    if args.n < 1 or args.chunk < 1:
-        raise ConfigError(f"--n {args.n} and --chunk {args.chunk} must be ≥ 1")
     if args.budget not in BUDGETS:
         raise unknown("planner budget", args.budget, BUDGETS)
     dist = TaskDistribution()

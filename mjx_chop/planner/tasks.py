@@ -23,6 +23,7 @@ from mjx_chop.errors import ConfigError
 from mjx_chop.io import provenance, write_json
 from mjx_chop.planner.grasp import KINDS, rest_height, sample_shapes
 from mjx_chop.planner.plan import STATUS, STATUS_CODE, Planner, PlanQuery, PlanResult, Trajectory
+from mjx_chop.planner.run import start_state
 from mjx_chop.planner.trajectory import Obstacles
 from mjx_chop.scene.builder import TABLE_XY
 
@@ -97,8 +98,6 @@ def generate(planner: Planner, n: int, seed: int = 0, dist: TaskDistribution = T
     """Plan ``n`` queries from ``dist`` in chunks of ``chunk`` (the last one padded, so every call
     has the same shape). Returns the queries and results (numpy, leading n), the status counts,
     the planned share and the planning rate after the first (compiling) chunk."""
-    from mjx_chop.planner.run import start_state
-
     dist.validate()
     if n < 1 or chunk < 1:
         raise ConfigError(f"n={n} and chunk={chunk} must be ≥ 1")
@@ -122,7 +121,7 @@ def generate(planner: Planner, n: int, seed: int = 0, dist: TaskDistribution = T
     return {"queries": jax.tree.map(np.asarray, queries), "results": result,
             "status_counts": {STATUS[s]: int(np.sum(status == s)) for s in np.unique(status)},
             "planned_share": float(np.mean(status == STATUS_CODE["ok"])), "plans_per_s": float(rate),
-            "first_call_s": times[0], "compiles": int(fn._cache_size()), "chunk": chunk}
+            "first_call_s": times[0], "compiles": int(fn._cache_size()), "chunk": chunk, "dt_s": planner.config.dt}
 
 
 def save_tasks(out_dir: str, batch: dict[str, Any], dist: TaskDistribution, seed: int, command: str = "") -> tuple[str, str]:
@@ -153,7 +152,7 @@ def save_tasks(out_dir: str, batch: dict[str, Any], dist: TaskDistribution, seed
     index = {"tasks": tasks, "queries": int(len(res.status)), "planned": int(len(ok)),
              "planned_share": batch["planned_share"], "status_counts": batch["status_counts"],
              "batched_plans_per_s": batch["plans_per_s"], "chunk": batch["chunk"], "compiles": batch["compiles"],
-             "dt_s": 0.01, "npz": "tasks.npz",
+             "dt_s": batch["dt_s"], "npz": "tasks.npz",
              "provenance": provenance(command, {"distribution": dataclasses.asdict(dist), "seed": seed})}
     path = write_json(index, os.path.join(out_dir, "tasks.json"))
     return npz, path
