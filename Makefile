@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render styles pose poses grip grip-all plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness tracking-learns sweep clean
+.PHONY: install demo test models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness tracking-learns sweep clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -72,6 +72,9 @@ TASK ?= grip
 SEEDS ?= 0,1
 sweep: $(STAMP)
 	$(BIN)/mjx-chop sweep --param $(PARAM) $(if $(VALUES),--values '$(VALUES)') --task $(TASK) --seeds $(SEEDS) --budget $(BUDGET) --results experiments/results/sweeps/$(PARAM)
+
+relocate: $(STAMP)
+	$(BIN)/mjx-chop relocate --style $(STYLE) --budget $(BUDGET) --seed $(SEED)
 
 tracking-learns: $(STAMP)
 	$(BIN)/mjx-chop tracking-learns --budget $(BUDGET) --seed $(SEED)

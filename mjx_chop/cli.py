@@ -438,6 +438,26 @@ def cmd_tasks(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_relocate(args: argparse.Namespace) -> int:
+    """Train and evaluate the relocation controller of one style (cpu or paper budget)."""
+    import mjx_chop
+    from mjx_chop.jobs import relocate
+
+    mjx_chop.enable_compilation_cache()
+    cfg = relocate.RelocateRunConfig(style=args.style, budget=args.budget, seed=_int_seed(args.seed),
+                                     train_tasks=args.train_tasks, eval_tasks=args.eval_tasks, num_epochs=args.epochs)
+    cfg.validate()
+    out = args.out or os.path.join("runs", "relocate", args.style)
+    results = args.results or os.path.join(RESULTS_DIR, "relocate", args.style)
+    rec = relocate.run_relocate(cfg, out, results, overwrite=args.overwrite, command=_command(),
+                                stop_after=args.stop_after)
+    if "policy_success" in rec:
+        print(f"success on {rec['tasks']} held-out tasks: policy {rec['policy_success']:.2f}, open-loop plan "
+              f"{rec['open_loop_success']:.2f} ({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); "
+              f"written {results}")
+    return 0
+
+
 def cmd_bench_plan(args: argparse.Namespace) -> int:
     from mjx_chop.bench import plan as bench_plan
 
@@ -575,6 +595,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
     s.add_argument("--no-throughput", action="store_true", help="skip the one-program vs one-after-another timing")
     s.set_defaults(fn=cmd_sweep)
+    s = sub.add_parser("relocate", help="train and evaluate a relocation controller (planned tasks, PPO)")
+    s.add_argument("--style", default="standard", help="gripping style name or tuple (default standard)")
+    s.add_argument("--budget", default="cpu", help="cpu or paper")
+    s.add_argument("--seed", default="0", help="integer seed")
+    s.add_argument("--train-tasks", type=int, default=64, help="planned training tasks (default 64)")
+    s.add_argument("--eval-tasks", type=int, default=50, help="held-out tasks for the success rate (default 50)")
+    s.add_argument("--epochs", type=int, default=None, help="PPO epochs (default: the budget's)")
+    s.add_argument("--out", default=None, help="run folder (default runs/relocate/STYLE)")
+    s.add_argument("--results", default=None, help="results folder (default experiments/results/relocate/STYLE)")
+    s.add_argument("--overwrite", action="store_true", help="start over instead of resuming")
+    s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
+    s.set_defaults(fn=cmd_relocate)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")

@@ -80,6 +80,7 @@
       <geom name="stick1_capsule" size="0.004 0.13" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.55 0.33 0.16 1"/>
       <site name="stick1_tip" size="0.003" pos="0.13 0 0" rgba="0.2 0.2 1 1"/>
       <site name="stick1_rear" size="0.003" pos="-0.13 0 0" rgba="0.2 0.2 1 1"/>
+      <site name="stick1_tip_zone" size="0.014" pos="0.124 0 0" rgba="0 0 0 0"/>
       <site name="stick1_com" size="0.001" rgba="0 0 0 0"/>
     </body>
     <body name="stick2" pos="0 0.1 0.5">
@@ -87,6 +88,7 @@
       <geom name="stick2_capsule" size="0.004 0.13" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.75 0.5 0.25 1"/>
       <site name="stick2_tip" size="0.003" pos="0.13 0 0" rgba="0.2 0.2 1 1"/>
       <site name="stick2_rear" size="0.003" pos="-0.13 0 0" rgba="0.2 0.2 1 1"/>
+      <site name="stick2_tip_zone" size="0.014" pos="0.124 0 0" rgba="0 0 0 0"/>
       <site name="stick2_com" size="0.001" rgba="0 0 0 0"/>
     </body>
     <body name="object0" pos="0.12 0.02 0.0075">
@@ -157,6 +159,8 @@
     <framequat objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_quat"/>
     <framelinvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_linvel"/>
     <frameangvel objtype="xbody" objname="object0" reftype="xbody" refname="palm" name="object0_angvel"/>
+    <touch site="stick1_tip_zone" name="stick1_tip_touch"/>
+    <touch site="stick2_tip_zone" name="stick2_tip_touch"/>
     <touch site="thumb_pad" name="thumb_touch"/>
     <touch site="index_pad" name="index_touch"/>
     <touch site="middle_pad" name="middle_touch"/>

@@ -342,3 +342,24 @@ def test_batched_planning_matches_single_plans_and_saves(planner, start, tmp_pat
 
         meta = json.load(open(index))
         assert meta["planned"] == ok and len(meta["tasks"]) == ok and "provenance" in meta
+
+
+def test_turn_rate_bound_lengthens_the_approach(planner, start) -> None:
+    """With ``max_turn_rate`` the approach lasts at least its turn ÷ the rate (the relocation
+    tasks plan slower turns: a held grip slips when the hand turns fast)."""
+    import dataclasses
+
+    from mjx_chop.rotations import quat_angle
+
+    rate = 0.5
+    slow = Planner(planner.geom, planner.frame, *planner.params,
+                   dataclasses.replace(planner.config, max_turn_rate=rate, max_steps=1200))
+    query = _query(planner, start)
+    fast_res, slow_res = planner.plan(query), slow.plan(query)
+    assert STATUS[int(slow_res.status)] == "ok"
+    tr = slow_res.trajectory
+    n_app = int(np.sum(np.asarray(tr.phase[:int(tr.n_steps)]) == 0))
+    grasp_quat = tr.stick_quat[n_app, 1]
+    turn = float(quat_angle(query.stick_quat, grasp_quat))
+    assert float(slow_res.durations[0]) >= turn / rate - planner.config.dt
+    assert float(slow_res.durations[0]) > float(fast_res.durations[0])

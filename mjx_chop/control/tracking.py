@@ -144,43 +144,95 @@ class Grip:
     drive: jax.Array
 
 
-class TrackingEnv:
+class HandTaskEnv:
+    """What every hand task on the env core shares (host side): the scene's model and indices,
+    the fingertip capsules, the hand's actuators, the action's low-pass filter and the fingertip
+    contact distances. ``TrackingEnv`` (grip maneuvers) and ``control.relocation.RelocationEnv``
+    (object relocation) are built on it; both step through ``ChopsticksEnv.guarded_step``."""
+
+    def __init__(self, scene: SceneConfig, impl: str | None, nthread: int | None, max_qvel: float,
+                 action_scale: float, action_limit: float, action_filter: float):
+        self.base = ChopsticksEnv(EnvConfig(scene=scene, impl=impl, nthread=nthread, max_qvel=max_qvel))
+        self.mj_model, self.info = self.base.mj_model, self.base.scene_info
+        self.impl = self.base.impl
+        self.layout = default_stick_layout(self.info)
+        self.kin = HandKinematics.from_model(self.mj_model, self.info)
+        fingers = self.info.hand.finger_names
+        self.tip_capsules = np.array([self.kin.capsules.index(f"{f}_distal_capsule") for f in fingers])
+        self.n_fingers = len(fingers)
+        m = self.mj_model
+        self.arm_qadr = np.asarray([m.jnt_qposadr[m.joint(j).id] for j in self.info.arm_joints], np.int32)
+        hand = set(m.joint(j).id for j in self.info.hand_joints)
+        self.hand_actuators = np.asarray([a for a in range(m.nu) if int(m.actuator_trnid[a, 0]) in hand], np.int32)
+        arm = set(m.joint(j).id for j in self.info.arm_joints)
+        self.arm_actuators = np.asarray([a for a in range(m.nu) if int(m.actuator_trnid[a, 0]) in arm], np.int32)
+        self._scene = scene
+        self._action = (action_scale, action_limit, action_filter)
+
+    def spec_with_key(self):
+        """The scene's MjSpec (with keyframe), built once (for the native settling of grips)."""
+        if not hasattr(self, "_spec"):
+            self._spec = build_spec_with_key(self._scene)
+        return self._spec
+
+    @property
+    def action_size(self) -> int:
+        return len(self.hand_actuators)
+
+    def sticks(self, p) -> tuple[jax.Array, jax.Array]:
+        """Both sticks' centres (2, 3) m and quaternions (2, 4) in the palm frame."""
+        pos = jnp.stack([self.base.sensor(p, f"{s}_pos") for s in STICK_NAMES], axis=-2)
+        quat = jnp.stack([self.base.sensor(p, f"{s}_quat") for s in STICK_NAMES], axis=-2)
+        return pos, quat
+
+    def contact_distances(self, p, grip) -> jax.Array:
+        """(F,) distance (m) of each fingertip capsule surface to its desired contact point
+        (0 for non-touching fingers). ``grip``: anything with ``contact_local`` (F, 3) m in its
+        stick's frame, ``contact_stick`` (F,) and ``contact_mask`` (F,)."""
+        q_hand = p.qpos[self.base.hand_qadr]
+        a, b = self.kin.capsule_segments(q_hand)
+        tip = jnp.asarray(self.tip_capsules)
+        pos, quat = self.sticks(p)
+        sp, sq = pos[grip.contact_stick], quat[grip.contact_stick]
+        target = sp + quat_rotate(sq, grip.contact_local)
+        c = closest_on_segment(target, a[tip], b[tip])
+        dist = jnp.abs(jnp.linalg.norm(target - c, axis=-1) - jnp.asarray(self.kin.cap_radius)[tip])
+        return dist * grip.contact_mask
+
+    def touch(self, p) -> jax.Array:
+        """(F,) fingertip pad normal forces (N)."""
+        return jnp.stack([self.base.sensor(p, f"{f}_touch")[0] for f in self.info.hand.finger_names])
+
+    def filtered_delta(self, action: jax.Array, delta: jax.Array) -> jax.Array:
+        """δq (rad, (n_hand,)) after this action: the clipped, scaled action through the low-pass."""
+        scale, limit, alpha = self._action
+        a = jnp.clip(action, -limit, limit) * scale
+        return delta + alpha * (a - delta)
+
+    def action_for(self, target: jax.Array, delta: jax.Array) -> jax.Array:
+        """The action (n_hand,) whose filtered δq moves from ``delta`` onto ``target`` (rad) in one
+        step, clipped at the action limit (the inverse of ``filtered_delta``)."""
+        scale, limit, alpha = self._action
+        a = (target - (1.0 - alpha) * delta) / (alpha * scale)
+        return jnp.clip(a, -limit, limit)
+
+
+class TrackingEnv(HandTaskEnv):
     """Host-side structure of the tracking task (model, indices, maneuver arm poses)."""
 
     def __init__(self, config: TrackingConfig = TrackingConfig()):
         config.validate()
         self.config = config
-        self.base = ChopsticksEnv(EnvConfig(scene=config.scene, impl=config.impl, nthread=config.nthread,
-                                            max_qvel=config.max_qvel))
-        self.mj_model, self.info = self.base.mj_model, self.base.scene_info
-        self.impl = self.base.impl
-        self.layout = default_stick_layout(self.info)
+        super().__init__(config.scene, config.impl, config.nthread, config.max_qvel, config.action_scale,
+                         config.action_limit, config.action_filter)
         # Static arm pose of each maneuver (M, 7) rad; references are per grip (``Grip``), sampled
         # for the episode plus the look-ahead.
         self.arm_q = jnp.asarray(np.stack([m.arm_pose() for m in config.maneuvers]), jnp.float32)
         self.n_ref = config.episode_steps + config.lookahead_frames * config.lookahead_stride + 1
-        self.kin = HandKinematics.from_model(self.mj_model, self.info)
-        fingers = self.info.hand.finger_names
-        self.tip_capsules = np.array([self.kin.capsules.index(f"{f}_distal_capsule") for f in fingers])
         self.n_maneuvers = len(config.maneuvers)
-        self.n_fingers = len(fingers)
-        m = self.mj_model
-        self.arm_qadr = np.asarray([m.jnt_qposadr[m.joint(j).id] for j in self.info.arm_joints], np.int32)
         self._half = float(config.scene.stick_half_length)
-        hand = set(m.joint(j).id for j in self.info.hand_joints)
-        self.hand_actuators = np.asarray([a for a in range(m.nu) if int(m.actuator_trnid[a, 0]) in hand], np.int32)
-
-    def spec_with_key(self):
-        """The scene's MjSpec (with keyframe), built once (for the native settling of grips)."""
-        if not hasattr(self, "_spec"):
-            self._spec = build_spec_with_key(self.config.scene)
-        return self._spec
 
     # ------------------------------------------------------------------ sizes
-    @property
-    def action_size(self) -> int:
-        return len(self.hand_actuators)
-
     @property
     def observation_size(self) -> int:
         """Width of the observation, from the traced shape of ``reset`` (no hand counting)."""
@@ -200,25 +252,6 @@ class TrackingEnv:
                     drive=z((m, n, len(self.info.hand_joints))))
 
     # ------------------------------------------------------------------ pure pieces
-    def sticks(self, p) -> tuple[jax.Array, jax.Array]:
-        """Both sticks' centres (2, 3) m and quaternions (2, 4) in the palm frame."""
-        pos = jnp.stack([self.base.sensor(p, f"{s}_pos") for s in STICK_NAMES], axis=-2)
-        quat = jnp.stack([self.base.sensor(p, f"{s}_quat") for s in STICK_NAMES], axis=-2)
-        return pos, quat
-
-    def contact_distances(self, p, grip: Grip) -> jax.Array:
-        """(F,) distance (m) of each fingertip capsule surface to its desired contact point
-        (0 for non-touching fingers)."""
-        q_hand = p.qpos[self.base.hand_qadr]
-        a, b = self.kin.capsule_segments(q_hand)
-        tip = jnp.asarray(self.tip_capsules)
-        pos, quat = self.sticks(p)
-        sp, sq = pos[grip.contact_stick], quat[grip.contact_stick]
-        target = sp + quat_rotate(sq, grip.contact_local)
-        c = closest_on_segment(target, a[tip], b[tip])
-        dist = jnp.abs(jnp.linalg.norm(target - c, axis=-1) - jnp.asarray(self.kin.cap_radius)[tip])
-        return dist * grip.contact_mask
-
     @staticmethod
     def _reference(grip: Grip, maneuver: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
         return grip.ref_stick_pos[maneuver, t], grip.ref_stick_quat[maneuver, t]
@@ -251,8 +284,7 @@ class TrackingEnv:
             for k in ("pos", "quat", "linvel", "angvel"):
                 parts.append(self.base.sensor(p, f"{s}_{k}"))
         parts.append(d * 100.0)
-        parts.append(jnp.stack([self.base.sensor(p, f"{f}_touch")[0] for f in self.info.hand.finger_names])
-                     * c.touch_scale)
+        parts.append(self.touch(p) * c.touch_scale)
         future = t + c.lookahead_stride * (1 + jnp.arange(c.lookahead_frames))
         fp, fq = self._reference(grip, maneuver, future)
         parts += [fp.reshape(-1), fq.reshape(-1)]
@@ -288,19 +320,6 @@ class TrackingEnv:
             metrics=metrics,
             info={"t": t, "maneuver": maneuver, "truncation": zero, "delta": jnp.zeros(self.action_size)},
         )
-
-    def filtered_delta(self, action: jax.Array, delta: jax.Array) -> jax.Array:
-        """δq (rad, (n_hand,)) after this action: the clipped, scaled action through the low-pass."""
-        c = self.config
-        a = jnp.clip(action, -c.action_limit, c.action_limit) * c.action_scale
-        return delta + c.action_filter * (a - delta)
-
-    def action_for(self, target: jax.Array, delta: jax.Array) -> jax.Array:
-        """The action (n_hand,) whose filtered δq moves from ``delta`` onto ``target`` (rad) in one
-        step, clipped at the action limit (the inverse of ``filtered_delta``)."""
-        c = self.config
-        a = (target - (1.0 - c.action_filter) * delta) / (c.action_filter * c.action_scale)
-        return jnp.clip(a, -c.action_limit, c.action_limit)
 
     def drive_action(self, state: State, grip: Grip) -> jax.Array:
         """The action that plays the grip's open-loop ``drive`` from ``state`` (its next step's δq)."""
@@ -378,20 +397,15 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
     """
     from mjx_chop.scene.chopsticks import ChopsticksKinematics, frame_quat
     from mjx_chop.grip.maneuvers import opening_angles, pair_trajectory
-    from mjx_chop.scene.keyframe import grip_qpos, press_targets, soft_release
 
     c = env.config
-    spec, info = env.spec_with_key()
     m = env.mj_model
     d = mujoco.MjData(m)
-    q_named = dict(zip(info.hand_joints, map(float, q_hand)))
     layout_pos = np.stack([env.layout.centre(k) for k in range(2)])
     n_ref = env.n_ref
     init, ctrl_base, q_ref, ref_pos, ref_quat, valid = [], [], [], [], [], []
     for man, arm_q in zip(c.maneuvers, np.asarray(env.arm_q)):
-        qpos = grip_qpos(m, info, env.layout, q_named, arm_q=arm_q)
-        ctrl = press_targets(m, info, qpos, style.contacts, c.press)
-        qpos = soft_release(spec, qpos, ctrl) if c.settle_grip else qpos
+        qpos, ctrl = settle_grip(env, style, q_hand, arm_q, c.press, c.settle_grip)
         d.qpos[:] = qpos
         mujoco.mj_forward(m, d)
         pos = np.stack([d.sensor(f"{s}_pos").data.copy() for s in STICK_NAMES])
@@ -411,12 +425,7 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         ref_pos.append(np.asarray(p))
         ref_quat.append(np.asarray(q))
         valid.append(float(ok))
-    contacts = np.asarray(style.contacts)
-    stick = np.maximum(contacts - 1, 0)
-    local = np.zeros((len(contacts), 3))
-    for i, k in enumerate(stick):
-        qk = frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0]))
-        local[i] = np.asarray(quat_rotate(quat_conj(jnp.asarray(qk)), jnp.asarray(contact_points_palm[i] - env.layout.centre(k))))
+    local, stick, mask = contact_targets(env, style, contact_points_palm)
     f32 = jnp.float32
     return Grip(
         init_qpos=jnp.asarray(np.stack(init), f32),
@@ -427,9 +436,38 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         valid=jnp.asarray(valid, f32),
         contact_local=jnp.asarray(local, f32),
         contact_stick=jnp.asarray(stick, jnp.int32),
-        contact_mask=jnp.asarray(contacts > 0, f32),
+        contact_mask=jnp.asarray(mask, f32),
         drive=jnp.zeros((len(c.maneuvers), n_ref, len(q_hand)), f32),
     )
+
+
+def settle_grip(env: HandTaskEnv, style, q_hand: np.ndarray, arm_q: np.ndarray, press: float,
+                settle: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Host-side: qpos (nq,) and PD targets (nu,) of the IK hand pose ``q_hand`` (n_hand,) rad
+    holding the sticks at the grip layout, the arm at ``arm_q`` (7,) rad, each touching fingertip
+    pressed ``press`` m into its stick; with ``settle`` the grip is then settled in native MuJoCo
+    the way the scene keyframe is (weld, soft release)."""
+    from mjx_chop.scene.keyframe import grip_qpos, press_targets, soft_release
+
+    spec, info = env.spec_with_key()
+    q_named = dict(zip(info.hand_joints, map(float, q_hand)))
+    qpos = grip_qpos(env.mj_model, info, env.layout, q_named, arm_q=arm_q)
+    ctrl = press_targets(env.mj_model, info, qpos, style.contacts, press)
+    return (soft_release(spec, qpos, ctrl) if settle else qpos), ctrl
+
+
+def contact_targets(env: HandTaskEnv, style, contact_points_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each finger's desired contact point in its stick's frame (F, 3) m (from the IK's targets
+    in the palm frame at the grip layout), its stick (F,) (0 upper, 1 lower) and mask (F,)."""
+    from mjx_chop.scene.chopsticks import frame_quat
+
+    contacts = np.asarray(style.contacts)
+    stick = np.maximum(contacts - 1, 0)
+    local = np.zeros((len(contacts), 3))
+    for i, k in enumerate(stick):
+        qk = frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0]))
+        local[i] = np.asarray(quat_rotate(quat_conj(jnp.asarray(qk)), jnp.asarray(contact_points_palm[i] - env.layout.centre(k))))
+    return local, stick, (contacts > 0).astype(np.float32)
 
 
 def stack_grips(grips: list[Grip]) -> Grip:

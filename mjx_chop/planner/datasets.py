@@ -53,6 +53,20 @@ def grasp_setup(morphology: str = "standard") -> tuple[GraspGeometry, GripFrame]
     return geom, GripFrame.from_layout(layout)
 
 
+def grasp_setup_from_poses(stick_pos: np.ndarray, stick_quat: np.ndarray, half_length: float,
+                           radius: float) -> tuple[GraspGeometry, GripFrame]:
+    """The grasp geometry and grip frame of a pair as a hand actually holds it: both sticks'
+    centres (2, 3) m and quaternions (2, 4) in the palm frame (e.g. a settled grip), taken as
+    φ = 0. A planner built on it puts the arm where this grip's lower stick reaches the plan."""
+    from mjx_chop.rotations import quat_to_mat
+    from mjx_chop.scene.chopsticks import ChopsticksKinematics
+
+    kin = ChopsticksKinematics.from_poses(stick_pos, stick_quat, half_length)
+    rot = np.asarray(quat_to_mat(jnp.asarray(stick_quat[1], jnp.float32)))
+    frame = GripFrame(np.asarray(stick_pos[1], np.float32), rot.astype(np.float32), float(half_length))
+    return GraspGeometry.from_kinematics(kin, radius), frame
+
+
 def label_objects(key: jax.Array, n: int, geom: GraspGeometry, cfg: PlannerDataConfig) -> dict[str, np.ndarray]:
     k_obj, k_pso = jax.random.split(key)
     shapes = sample_shapes(k_obj, n)

@@ -56,6 +56,10 @@ class PlannerConfig:
     refine_lr: float = 0.05  # rad
     reach_checks: int = 4  # arm-IK checks along each candidate's straight approach and relocation
     speed: float = 0.25  # m/s along the paths (paper)
+    # rad/s: the approach also lasts at least its turn ÷ this (None: no bound). A held grip slips
+    # when the hand turns fast (measured: the standard grip lost 2–8 cm of stick in 0.5 s with one
+    # arm joint at 1.5 rad/s; the relocation tasks set a bound).
+    max_turn_rate: float | None = None
     min_phase_s: float = 0.2  # shortest approach/relocate (s)
     close_s: float = 0.2
     release_s: float = 0.3
@@ -163,10 +167,12 @@ class Planner:
 
     @classmethod
     def from_shipped(cls, config: PlannerConfig = PlannerConfig(), morphology: str = "standard",
-                     weights_dir: str = N.DATA_DIR) -> "Planner":
+                     weights_dir: str = N.DATA_DIR, grip: tuple[GraspGeometry, GripFrame] | None = None) -> "Planner":
+        """The shipped networks; ``grip`` (geometry, frame) replaces the morphology's default
+        layout (``datasets.grasp_setup_from_poses``: plan for the pair as a grip holds it)."""
         from mjx_chop.planner.datasets import grasp_setup
 
-        geom, frame = grasp_setup(morphology)
+        geom, frame = grip if grip is not None else grasp_setup(morphology)
         import os
 
         c = N.load(N.CONFIG_NET, os.path.join(weights_dir, "config_net.msgpack"))
@@ -376,8 +382,11 @@ class Planner:
         swing_s = swing["swing_s"]
         relocate_end = sel["relocate_end"]
         lengths = paths.length
+        approach_s = jnp.maximum(lengths[0] / cfg.speed, cfg.min_phase_s)
+        if cfg.max_turn_rate is not None:
+            approach_s = jnp.maximum(approach_s, quat_angle(query.stick_quat, grasp_quat) / cfg.max_turn_rate)
         raw = jnp.stack([
-            jnp.maximum(lengths[0] / cfg.speed, cfg.min_phase_s), jnp.asarray(cfg.close_s),
+            approach_s, jnp.asarray(cfg.close_s),
             jnp.maximum(lengths[1] / cfg.speed, cfg.min_phase_s), swing_s,
             jnp.asarray(cfg.release_s) + (flight if throw else 0.0),
         ])

@@ -21,7 +21,7 @@ import numpy as np
 
 from mjx_chop.errors import ConfigError
 from mjx_chop.io import provenance, write_json
-from mjx_chop.planner.grasp import KINDS, rest_height, sample_shapes
+from mjx_chop.planner.grasp import KINDS, make_shape, rest_height, sample_shapes
 from mjx_chop.planner.plan import STATUS, STATUS_CODE, Planner, PlanQuery, PlanResult, Trajectory
 from mjx_chop.planner.run import start_state
 from mjx_chop.planner.trajectory import Obstacles
@@ -44,6 +44,9 @@ class TaskDistribution:
     target_region: tuple[tuple[float, float], tuple[float, float]] = ((-0.02, 0.1), (-0.02, 0.1))
     yaw_range: tuple[float, float] = (-0.5 * np.pi, 0.5 * np.pi)
     min_move: float = 0.03
+    # One object for every task (type, sizes in m as in the shape table), e.g. the one a compiled
+    # relocation scene holds; None → shapes drawn from the paper's shape table.
+    object: tuple[str, tuple[float, ...]] | None = None
 
     def validate(self) -> None:
         (tx0, tx1), (ty0, ty1) = TABLE_XY
@@ -52,6 +55,10 @@ class TaskDistribution:
             if not (tx0 <= x0 < x1 <= tx1 and ty0 <= y0 < y1 <= ty1):
                 raise ConfigError(f"{name}={getattr(self, name)} is not a rectangle on the table; allowed: "
                                   f"x within [{tx0}, {tx1}], y within [{ty0}, {ty1}] m, low < high")
+        if self.object is not None:
+            from mjx_chop.scene.config import ObjectSpec
+
+            ObjectSpec(type=self.object[0], sizes=tuple(self.object[1])).validate()
         if not self.yaw_range[0] <= self.yaw_range[1] or not self.min_move >= 0:
             raise ConfigError(f"yaw_range={self.yaw_range} must be ordered and min_move={self.min_move} ≥ 0")
 
@@ -67,7 +74,11 @@ def sample_queries(key: jax.Array, n: int, start: tuple[jax.Array, jax.Array, ja
     """n queries (leading axis n) from ``dist``, all starting from ``start`` = (lower-stick centre
     (3,) m, its quaternion (4,), arm angles (7,) rad), sticks closed, no other objects."""
     k_shape, k_pos, k_yaw, k_tgt, k_retry = jax.random.split(key, 5)
-    shapes = sample_shapes(k_shape, n)
+    if dist.object is None:
+        shapes = sample_shapes(k_shape, n)
+    else:
+        one = make_shape(dist.object[0], tuple(dist.object[1]))
+        shapes = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), one)
     pos, tgt = _uniform(k_pos, n, dist.object_region), _uniform(k_tgt, n, dist.target_region)
     for k in jax.random.split(k_retry, 8):  # resample goals too close to their start
         close = jnp.linalg.norm(tgt - pos, axis=-1) < dist.min_move

@@ -77,6 +77,8 @@ def _add_stick(world: mujoco.MjsBody, i: int, cfg: SceneConfig) -> None:
     # The stick's +x end is the working tip; -x is the rear end.
     body.add_site(name=f"{name}_tip", pos=[h, 0, 0], size=[0.003, 0, 0], rgba=[0.2, 0.2, 1, 1])
     body.add_site(name=f"{name}_rear", pos=[-h, 0, 0], size=[0.003, 0, 0], rgba=[0.2, 0.2, 1, 1])
+    if cfg.objects:  # the volume of the tip's touch sensor (objects only touch near the tips)
+        body.add_site(name=f"{name}_tip_zone", pos=[h - 0.006, 0, 0], size=[0.014, 0, 0], rgba=[0, 0, 0, 0])
     body.add_site(name=f"{name}_com", pos=[0, 0, 0], size=[0.001, 0, 0], rgba=[0, 0, 0, 0])
 
 
@@ -219,6 +221,10 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
                 reftype=mujoco.mjtObj.mjOBJ_XBODY,
                 refname="palm",
             )
+    if object_names:  # f_chop of SPEC §5: the normal force on each stick's last 2 cm (N)
+        for stick in STICK_NAMES:
+            spec.add_sensor(name=f"{stick}_tip_touch", type=mujoco.mjtSensor.mjSENS_TOUCH,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{stick}_tip_zone")
     for f in geom.finger_names:
         spec.add_sensor(name=f"{f}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE,
                         objname=f"{f}_pad")

@@ -1,0 +1,533 @@
+"""Object relocation by tracking the planner's trajectories (paper §4, §6–7; SPEC §5).
+
+``RelocationEnv`` is the second task on the hand-task core (``control.tracking.HandTaskEnv``):
+same scene builder, guarded step, action filter and fingertip contact distances as the grip
+maneuvers. ``reset(key, tasks, start)`` and ``step(state, action, tasks)`` are pure and take the
+task bank as data (``Tasks``), so one compiled program trains on any set of planned tasks, and
+``Trainer`` of ``control/ppo.py`` trains it unchanged (a start of the bank plays the part of a
+maneuver).
+
+* Scene: arm + hand + sticks + table + one object (type and sizes fixed per compiled scene;
+  tasks vary its start, yaw and goal), noslip 10 and hand kv 0.5 as the grip maneuvers.
+* Targets: the arm's servos follow the planned arm angles with velocity feed-forward,
+  q*(t) = q_plan(t) + (kv/kp)·q̇_plan(t) (a position servo with damping kv lags a ramp by
+  kv/kp: 0.1 s on the shoulder); the hand's targets are the pressed grip pose plus the open-loop
+  drive that opens the sticks by the plan's φ(t) (the grip stage's physical opening direction v,
+  δq = v·φ(t + lead)/φ̄_max), plus the policy's action δq through the low-pass filter. The
+  policy is residual on the planned targets: zero action replays the plan open-loop (the
+  baseline of the evaluation), a choice of ours (the paper adds δq to the grip pose q*).
+* Reward r = exp(Σ_k reward/k), reward/k = −scale_k · error_k (``RelocationConfig.reward_scales``,
+  SPEC §5): hand ‖q_hand − q̃_hand‖, chop_pos Σ_i ‖p_i − p̃_i‖, chop_rot Σ_i Θ_i (stick axes, as
+  the maneuvers), obj_pos ‖p_obj − p̃_obj‖, obj_rot Θ(o_obj, õ_obj) (full quaternion angle),
+  contact Σ_i d_i; all in the world frame.
+* Observation: arm and hand angles against the plan and their speeds; both sticks' and the
+  object's pose and velocity in the palm frame (sensors); the object's shape t_obj; fingertip
+  contact distances; fingertip and stick-tip normal forces; the planned sticks, object and hand
+  for 6 frames 0.05 s apart (palm frame, from the arm's forward kinematics); the filter state;
+  the plan's phase; the time in the plan.
+* Episodes start at random times of random tasks from the planned state (reference state
+  initialization: arm, hand, sticks and object placed where the plan has them); they end when a
+  stick leaves the hand's reach of its plan, the object is ``object_lost_distance`` from its
+  plan (early termination, off with None), the physics is unstable, or after
+  ``Tasks.episode_len`` steps (the curriculum's current length, data: no recompile) or at the
+  plan's end.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import State
+
+from mjx_chop.control.tracking import HandTaskEnv, axis_angle
+from mjx_chop.errors import ConfigError, out_of_range
+from mjx_chop.planner.arm_ik import forward as arm_forward
+from mjx_chop.planner.grasp import KINDS, make_shape, rest_height, shape_features
+from mjx_chop.planner.plan import PHASES
+from mjx_chop.rotations import mat_to_quat, quat_angle, quat_conj, quat_mul
+from mjx_chop.scene import ObjectSpec, SceneConfig
+from mjx_chop.scene.builder import STICK_NAMES
+from mjx_chop.sim.params import PhysicsParams
+
+# error → scale (SPEC §5): hand 10 (rad), chop_pos 40 (m), chop_rot 10 (rad), obj_pos 40 (m),
+# obj_rot 10 (rad), contact 10 (m).
+REWARD_SCALES = {"hand": 10.0, "chop_pos": 40.0, "chop_rot": 10.0, "obj_pos": 40.0, "obj_rot": 10.0, "contact": 10.0}
+# Where the object waits while the grip settles (a table corner, far from the hand).
+PARK_XY = (0.45, 0.35)
+
+
+@dataclasses.dataclass(frozen=True)
+class RelocationConfig:
+    """Everything that changes the relocation task."""
+
+    object_type: str = "box"
+    object_sizes: tuple[float, ...] = (0.015, 0.015, 0.015)  # m, as in the shape table (full lengths)
+    noslip_iterations: int = 10  # MJX-JAX has none: pass 0 with impl 'jax'
+    impl: str | None = None
+    nthread: int | None = None
+    episode_steps: int = 100  # the curriculum's first length (paper: 100 control steps)
+    n_starts: int = 256  # start states in the bank the trainer resets to (redrawn by the job)
+    start_at_zero: float = 0.25  # share of the starts at the beginning of a task
+    lookahead_frames: int = 6
+    lookahead_stride: int = 5  # control steps (0.05 s)
+    action_scale: float = 0.05  # rad of δq per unit action (as the grip maneuvers)
+    action_limit: float = 7.0
+    action_filter: float = 0.1
+    reward_scales: dict[str, float] = dataclasses.field(default_factory=lambda: dict(REWARD_SCALES))
+    lost_grip_distance: float = 0.04  # m, a stick centre from its planned place in the palm
+    lost_grip_angle: float = 0.5  # rad, a stick axis from its planned direction in the palm
+    object_lost_distance: float | None = 0.05  # m, object from its plan → done; None: never
+    max_qvel: float = 200.0
+    touch_scale: float = 0.1  # 1/N
+    press: float = 0.012  # m, as the grip maneuvers
+    drive_lead_steps: int = 3  # the hand's drive leads φ(t) (filter and servo lag)
+    settle_steps: int = 50  # control steps after the plan's end before success is judged (0.5 s)
+    success_distance: float = 0.02  # m, object centre from its goal
+    rest_height_tolerance: float = 0.005  # m, object centre height from its resting height
+    rest_speed: float = 0.05  # m/s: slower counts as resting
+
+    @property
+    def scene(self) -> SceneConfig:
+        return SceneConfig(table=True, objects=(ObjectSpec(self.object_type, tuple(self.object_sizes), PARK_XY),),
+                           contact_set="tips", noslip_iterations=self.noslip_iterations, hand_kv=0.5)
+
+    def validate(self) -> None:
+        self.scene.validate()
+        for name in ("episode_steps", "n_starts", "lookahead_frames", "lookahead_stride"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if not 0.0 <= self.start_at_zero <= 1.0:
+            raise out_of_range("start_at_zero", self.start_at_zero, 0.0, 1.0)
+        if not 0.0 < self.action_filter <= 1.0:
+            raise ConfigError(f"action_filter={self.action_filter!r} is out of range; allowed: (0, 1] (1 = no filter)")
+        if set(self.reward_scales) != set(REWARD_SCALES):
+            raise ConfigError(f"reward_scales has terms {sorted(self.reward_scales)}; allowed: exactly {sorted(REWARD_SCALES)}")
+        for k, v in self.reward_scales.items():
+            if not v >= 0:
+                raise ConfigError(f"reward_scales[{k!r}]={v!r} must be ≥ 0")
+        if self.object_lost_distance is not None and not self.object_lost_distance > 0:
+            raise ConfigError(f"object_lost_distance={self.object_lost_distance!r} must be > 0 (or None: off)")
+        if self.settle_steps < 0 or self.drive_lead_steps < 0:
+            raise ConfigError(f"settle_steps={self.settle_steps} and drive_lead_steps={self.drive_lead_steps} must be ≥ 0")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Tasks:
+    """A bank of N planned tasks at the control rate, L steps each (past a plan's ``n_steps``
+    every entry repeats its last one), and S start states. World frame, m / rad.
+
+    ``arm_q`` (N, L, 7) planned arm angles; ``arm_target`` (N, L, 7) the arm's servo targets
+    (with velocity feed-forward); ``arm_vel`` (N, L, 7) rad/s; ``stick_pos`` (N, L, 2, 3),
+    ``stick_quat`` (N, L, 2, 4) both sticks (0 upper); ``object_pos`` (N, L, 3), ``object_quat``
+    (N, L, 4); ``stick_vel`` (N, L, 2, 6) free-joint velocities (world linear m/s, body angular
+    rad/s), ``object_vel`` (N, L, 6) the same for the object; ``stick_pos_palm`` (N, L, 2, 3),
+    ``stick_quat_palm`` (N, L, 2, 4) the planned sticks in the planned palm frame (what "held"
+    means); ``phase`` (N, L) index into ``planner.plan.PHASES``; ``q_hand_ref`` (N, L, n_hand)
+    q̃_hand = settled + φ(t)·dq/dφ, ``hand_vel`` its rate (rad/s);
+    ``drive`` (N, L, n_hand) the hand's open-loop target offsets; ``n_steps`` (N,); ``goal``
+    (N, 3); ``rest_z`` (N,) the object's resting centre height; ``shape`` (N, 6) t_obj;
+    ``base_qpos`` (nq,) the settled grip at the planner's start; ``ctrl_base`` (nu,) its PD targets
+    (pressed); ``contact_local`` (F, 3), ``contact_stick`` (F,), ``contact_mask`` (F,) as ``Grip``;
+    ``start_task`` (S,), ``start_t`` (S,) the bank of starts; ``episode_len`` () steps.
+    """
+
+    arm_q: jax.Array
+    arm_target: jax.Array
+    arm_vel: jax.Array
+    stick_pos: jax.Array
+    stick_quat: jax.Array
+    object_pos: jax.Array
+    object_quat: jax.Array
+    stick_vel: jax.Array
+    object_vel: jax.Array
+    stick_pos_palm: jax.Array
+    stick_quat_palm: jax.Array
+    phase: jax.Array
+    q_hand_ref: jax.Array
+    hand_vel: jax.Array
+    drive: jax.Array
+    n_steps: jax.Array
+    goal: jax.Array
+    rest_z: jax.Array
+    shape: jax.Array
+    base_qpos: jax.Array
+    ctrl_base: jax.Array
+    contact_local: jax.Array
+    contact_stick: jax.Array
+    contact_mask: jax.Array
+    start_task: jax.Array
+    start_t: jax.Array
+    episode_len: jax.Array
+
+    @property
+    def n_tasks(self) -> int:
+        return int(self.n_steps.shape[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class RelocationGrip:
+    """The grip a relocation policy holds the sticks with (host side, numpy): the settled state
+    at the planner's start pose, its targets, where the sticks sit in the palm, the contact
+    targets, and the hand's opening (dq/dφ for q̃_hand, the searched direction v for the drive,
+    ``phi_scale`` = φ̄_max of the maneuvers it was searched on)."""
+
+    qpos: np.ndarray
+    ctrl: np.ndarray
+    stick_pos_palm: np.ndarray
+    stick_quat_palm: np.ndarray
+    contact_local: np.ndarray
+    contact_stick: np.ndarray
+    contact_mask: np.ndarray
+    dq_dphi: np.ndarray
+    direction: np.ndarray
+    phi_scale: float
+
+
+class RelocationEnv(HandTaskEnv):
+    """Host-side structure of the relocation task."""
+
+    def __init__(self, config: RelocationConfig = RelocationConfig()):
+        config.validate()
+        self.config = config
+        super().__init__(config.scene, config.impl, config.nthread, config.max_qvel, config.action_scale,
+                         config.action_limit, config.action_filter)
+        m = self.mj_model
+        obj = self.info.object_names[0]
+        self.object_qadr = int(m.jnt_qposadr[m.joint(f"{obj}_free").id])
+        self.object_dofadr = int(m.jnt_dofadr[m.joint(f"{obj}_free").id])
+        self.stick_qadr = np.asarray([m.jnt_qposadr[m.joint(f"{s}_free").id] for s in STICK_NAMES], np.int32)
+        self.stick_dofadr = np.asarray([m.jnt_dofadr[m.joint(f"{s}_free").id] for s in STICK_NAMES], np.int32)
+        self.arm_dofadr = np.asarray([m.jnt_dofadr[m.joint(j).id] for j in self.info.arm_joints], np.int32)
+        self.hand_dofadr = np.asarray([m.jnt_dofadr[m.joint(j).id] for j in self.info.hand_joints], np.int32)
+        self.object_name = obj
+        self.n_maneuvers = config.n_starts  # the trainer's name for "start states to reset to"
+        self.shape = make_shape(config.object_type, tuple(config.object_sizes))
+        self.rest_z = float(rest_height(self.shape))
+        c = config.scene
+        kp = np.asarray(m.actuator_gainprm[self.arm_actuators, 0])
+        kv = -np.asarray(m.actuator_biasprm[self.arm_actuators, 2])
+        self.arm_lag_s = kv / kp  # (7,) s: a damped position servo's lag behind a ramp
+        self._half = float(c.stick_half_length)
+
+    # ------------------------------------------------------------------ world-frame reads
+    def stick_world(self, p) -> tuple[jax.Array, jax.Array]:
+        """Both sticks' centres (2, 3) and quaternions (2, 4) in the world (free-joint qpos)."""
+        q = jnp.stack([p.qpos[a:a + 7] for a in self.stick_qadr])
+        return q[:, :3], q[:, 3:]
+
+    def object_world(self, p) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """The object's centre (3,), quaternion (4,) and linear velocity (3,) in the world."""
+        q = p.qpos[self.object_qadr:self.object_qadr + 7]
+        return q[:3], q[3:], p.qvel[self.object_dofadr:self.object_dofadr + 3]
+
+    def palm_pose(self, p) -> tuple[jax.Array, jax.Array]:
+        """Palm position (3,) and rotation (3, 3) from the arm's angles (forward kinematics)."""
+        return arm_forward(p.qpos[self.arm_qadr])
+
+    # ------------------------------------------------------------------ pure pieces
+    @staticmethod
+    def _at(a: jax.Array, task: jax.Array, t: jax.Array) -> jax.Array:
+        return a[task, jnp.clip(t, 0, a.shape[1] - 1)]
+
+    def _terms(self, p, tasks: Tasks, task: jax.Array, t: jax.Array) -> dict[str, jax.Array]:
+        c = self.config
+        pos, quat = self.stick_world(p)
+        ref_pos, ref_quat = self._at(tasks.stick_pos, task, t), self._at(tasks.stick_quat, task, t)
+        pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
+        rot_err = axis_angle(quat, ref_quat)
+        o_pos, o_quat, _ = self.object_world(p)
+        obj_err = jnp.linalg.norm(o_pos - self._at(tasks.object_pos, task, t))
+        d = self.contact_distances(p, tasks)
+        errors = {"hand": jnp.linalg.norm(p.qpos[self.base.hand_qadr] - self._at(tasks.q_hand_ref, task, t)),
+                  "chop_pos": jnp.sum(pos_err), "chop_rot": jnp.sum(rot_err), "obj_pos": obj_err,
+                  "obj_rot": quat_angle(o_quat, self._at(tasks.object_quat, task, t)), "contact": jnp.sum(d)}
+        terms = {f"reward/{k}": -c.reward_scales[k] * e for k, e in errors.items()}
+        # the grip is lost when a stick leaves its planned place in the hand (palm frame), not when
+        # the arm lags the plan
+        palm_pos, palm_quat = self.sticks(p)
+        grip_err = jnp.linalg.norm(palm_pos - self._at(tasks.stick_pos_palm, task, t), axis=-1)
+        grip_rot = axis_angle(palm_quat, self._at(tasks.stick_quat_palm, task, t))
+        lost = jnp.any(grip_err > c.lost_grip_distance) | jnp.any(grip_rot > c.lost_grip_angle)
+        if c.object_lost_distance is not None:
+            lost = lost | (obj_err > c.object_lost_distance)
+        return {**terms, "r_hand": terms["reward/hand"], "r_chop": terms["reward/chop_pos"] + terms["reward/chop_rot"],
+                "r_obj": terms["reward/obj_pos"] + terms["reward/obj_rot"], "r_contact": terms["reward/contact"],
+                "object_error": obj_err, "stick_pos_error": errors["chop_pos"], "grip_error": jnp.sum(grip_err), "lost": lost.astype(jnp.float32),
+                "_d": d}
+
+    def _observe(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, d: jax.Array, delta: jax.Array) -> jax.Array:
+        c = self.config
+        q = p.qpos[self.base.joint_qadr]
+        q_ref = jnp.concatenate([self._at(tasks.arm_q, task, t), self._at(tasks.q_hand_ref, task, t)])
+        parts = [q - q_ref, p.qvel[self.base.joint_dofadr] * 0.1]
+        for body in (*STICK_NAMES, self.object_name):
+            for k in ("pos", "quat", "linvel", "angvel"):
+                parts.append(self.base.sensor(p, f"{body}_{k}"))
+        parts.append(tasks.shape[task])
+        parts.append(d * 100.0)
+        parts.append(self.touch(p) * c.touch_scale)
+        parts.append(jnp.stack([self.base.sensor(p, f"{s}_tip_touch")[0] for s in STICK_NAMES]) * c.touch_scale)
+        # the plan ahead, in the palm frame
+        palm_pos, palm_rot = self.palm_pose(p)
+        palm_quat_inv = quat_conj(mat_to_quat(palm_rot))
+        future = t + c.lookahead_stride * (1 + jnp.arange(c.lookahead_frames))
+        sp, sq = self._at(tasks.stick_pos, task, future), self._at(tasks.stick_quat, task, future)  # (K, 2, ·)
+        op, oq = self._at(tasks.object_pos, task, future), self._at(tasks.object_quat, task, future)
+        parts.append(((sp - palm_pos) @ palm_rot).reshape(-1))
+        parts.append(quat_mul(jnp.broadcast_to(palm_quat_inv, sq.shape), sq).reshape(-1))
+        parts.append(((op - palm_pos) @ palm_rot).reshape(-1))
+        parts.append(quat_mul(jnp.broadcast_to(palm_quat_inv, oq.shape), oq).reshape(-1))
+        parts.append((self._at(tasks.q_hand_ref, task, future) - p.qpos[self.base.hand_qadr]).reshape(-1))
+        parts.append((self._at(tasks.arm_q, task, future) - p.qpos[self.arm_qadr]).reshape(-1))
+        parts.append(delta / c.action_scale)
+        parts.append(jax.nn.one_hot(self._at(tasks.phase, task, t), len(PHASES)))
+        parts.append(jnp.reshape(t / tasks.n_steps[task], (1,)))
+        return jnp.concatenate(parts).astype(jnp.float32)
+
+    def ctrl(self, delta: jax.Array, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
+        """PD targets (nu,) rad at step t: the arm's planned targets, the hand's pressed pose plus
+        the drive plus δq, clipped to the ranges."""
+        target = tasks.ctrl_base.at[self.arm_actuators].set(self._at(tasks.arm_target, task, t))
+        target = target.at[self.hand_actuators].add(self._at(tasks.drive, task, t) + delta)
+        return jnp.clip(target, self.base.ctrl_lo, self.base.ctrl_hi)
+
+    def planned_qpos(self, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
+        """(nq,) the plan's state at step t: arm, hand reference, both sticks and the object."""
+        q = tasks.base_qpos.at[self.arm_qadr].set(self._at(tasks.arm_q, task, t))
+        q = q.at[self.base.hand_qadr].set(self._at(tasks.q_hand_ref, task, t))
+        sp, sq = self._at(tasks.stick_pos, task, t), self._at(tasks.stick_quat, task, t)
+        for i, a in enumerate(self.stick_qadr):
+            q = q.at[a:a + 3].set(sp[i]).at[a + 3:a + 7].set(sq[i])
+        a = self.object_qadr
+        return q.at[a:a + 3].set(self._at(tasks.object_pos, task, t)).at[a + 3:a + 7].set(self._at(tasks.object_quat, task, t))
+
+    def planned_qvel(self, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
+        """(nv,) the plan's velocities at step t (arm, hand, both sticks, object; 0 elsewhere)."""
+        v = jnp.zeros(self.mj_model.nv, jnp.float32)
+        v = v.at[self.arm_dofadr].set(self._at(tasks.arm_vel, task, t))
+        v = v.at[self.hand_dofadr].set(self._at(tasks.hand_vel, task, t))
+        sv = self._at(tasks.stick_vel, task, t)
+        for i, a in enumerate(self.stick_dofadr):
+            v = v.at[a:a + 6].set(sv[i])
+        return v.at[self.object_dofadr:self.object_dofadr + 6].set(self._at(tasks.object_vel, task, t))
+
+    # ------------------------------------------------------------------ env API
+    def reset(self, key: jax.Array, tasks: Tasks, start: jax.Array | None = None,
+              params: PhysicsParams | None = None) -> State:
+        """Start ``start`` of the bank (uniform if None): its task at its time, from the plan's
+        state, moving as planned (reference state initialization). Pure; vmap over keys."""
+        if start is None:
+            start = jax.random.randint(key, (), 0, tasks.start_task.shape[0])
+        task = tasks.start_task[start]
+        t = tasks.start_t[start]
+        qpos = self.planned_qpos(tasks, task, t)
+        delta = jnp.zeros(self.action_size)
+        physics = self.base.backend.init(qpos, self.planned_qvel(tasks, task, t), self.ctrl(delta, tasks, task, t), params)
+        terms = self._terms(physics, tasks, task, t)
+        d = terms.pop("_d")
+        zero = jnp.zeros(())
+        return State(pipeline_state=physics, obs=self._observe(physics, tasks, task, t, d, delta), reward=zero,
+                     done=zero, metrics={k: zero for k in terms} | {"unstable": zero},
+                     info={"t": t, "t0": t, "task": task, "maneuver": start, "truncation": zero, "delta": delta})
+
+    def step(self, state: State, action: jax.Array, tasks: Tasks, params: PhysicsParams | None = None) -> State:
+        task, t = state.info["task"], state.info["t"] + 1
+        delta = self.filtered_delta(action, state.info["delta"])
+        physics, ok = self.base.guarded_step(state.pipeline_state, self.ctrl(delta, tasks, task, t), params)
+        terms = self._terms(physics, tasks, task, t)
+        d = terms.pop("_d")
+        log_reward = sum(v for k, v in terms.items() if k.startswith("reward/"))
+        reward = jnp.where(ok, jnp.exp(log_reward), 0.0)
+        failed = jnp.logical_not(ok) | (terms["lost"] > 0)
+        ended = (t - state.info["t0"] >= tasks.episode_len) | (t >= tasks.n_steps[task] - 1)
+        truncated = ended & jnp.logical_not(failed)
+        metrics = {**state.metrics, **terms, "unstable": jnp.logical_not(ok).astype(jnp.float32)}
+        return state.replace(
+            pipeline_state=physics, obs=self._observe(physics, tasks, task, t, d, delta), reward=reward,
+            done=(failed | truncated).astype(jnp.float32), metrics=metrics,
+            info={**state.info, "t": t, "truncation": truncated.astype(jnp.float32), "delta": delta})
+
+    @property
+    def observation_size(self) -> int:
+        if not hasattr(self, "_obs_size"):
+            tasks = jax.eval_shape(lambda: placeholder_tasks(self))
+            obs = jax.eval_shape(lambda tk: self.reset(jax.random.key(0), tk, 0).obs, tasks)
+            self._obs_size = int(obs.shape[-1])
+        return self._obs_size
+
+
+# ---------------------------------------------------------------------------------- host side
+def placeholder_tasks(env: RelocationEnv, n: int = 1, length: int = 8) -> Tasks:
+    """Zeros of the right shapes (for shapes and tests)."""
+    m, f, h, s = env.mj_model, env.n_fingers, env.action_size, env.config.n_starts
+    z = jnp.zeros
+    return Tasks(arm_q=z((n, length, 7)), arm_target=z((n, length, 7)), arm_vel=z((n, length, 7)),
+                 stick_pos=z((n, length, 2, 3)), stick_quat=z((n, length, 2, 4)).at[..., 0].set(1.0),
+                 object_pos=z((n, length, 3)), object_quat=z((n, length, 4)).at[..., 0].set(1.0),
+                 stick_vel=z((n, length, 2, 6)), object_vel=z((n, length, 6)), stick_pos_palm=z((n, length, 2, 3)),
+                 stick_quat_palm=z((n, length, 2, 4)).at[..., 0].set(1.0), phase=z((n, length), jnp.int32),
+                 q_hand_ref=z((n, length, h)), hand_vel=z((n, length, h)), drive=z((n, length, h)), n_steps=jnp.full((n,), length, jnp.int32),
+                 goal=z((n, 3)), rest_z=z((n,)), shape=z((n, 6)), base_qpos=jnp.asarray(m.qpos0, jnp.float32),
+                 ctrl_base=z((m.nu,)), contact_local=z((f, 3)), contact_stick=z((f,), jnp.int32),
+                 contact_mask=z((f,)), start_task=z((s,), jnp.int32), start_t=z((s,), jnp.int32),
+                 episode_len=jnp.asarray(env.config.episode_steps, jnp.int32))
+
+
+def make_relocation_grip(env: RelocationEnv, style, q_hand: np.ndarray, contact_points_palm: np.ndarray,
+                         dq_dphi: np.ndarray, direction: np.ndarray, phi_scale: float) -> RelocationGrip:
+    """Host-side: settle the IK grip in the relocation scene with the arm at the planner's start
+    pose (``scene.keyframe.ARM_KEYFRAME``) and read where the sticks sit in the palm."""
+    from mjx_chop.control.tracking import contact_targets, settle_grip
+    from mjx_chop.scene.keyframe import ARM_KEYFRAME
+
+    qpos, ctrl = settle_grip(env, style, q_hand, np.asarray(ARM_KEYFRAME), env.config.press)
+    d = mujoco.MjData(env.mj_model)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(env.mj_model, d)
+    pos = np.stack([d.sensor(f"{s}_pos").data.copy() for s in STICK_NAMES])
+    quat = np.stack([d.sensor(f"{s}_quat").data.copy() for s in STICK_NAMES])
+    if not np.all(np.isfinite(pos)) or np.max(np.linalg.norm(pos - np.stack([env.layout.centre(k) for k in range(2)]), axis=1)) > 0.02:
+        raise ConfigError("the grip dropped a stick while settling in the relocation scene; "
+                          f"stick centres in the palm {pos.round(4).tolist()} m")
+    local, stick, mask = contact_targets(env, style, contact_points_palm)
+    return RelocationGrip(qpos=qpos, ctrl=ctrl, stick_pos_palm=pos, stick_quat_palm=quat, contact_local=local,
+                          contact_stick=stick, contact_mask=mask, dq_dphi=np.asarray(dq_dphi),
+                          direction=np.asarray(direction), phi_scale=float(phi_scale))
+
+
+def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], key: jax.Array,
+               episode_len: int | None = None) -> Tasks:
+    """The bank from planned trajectories (``planner.tasks.save_tasks`` arrays, leading N, all
+    with this env's object) and a grip; draws the S starts with ``key``."""
+    c = env.config
+    kinds = np.asarray(plans["object_kind"])
+    if np.any(kinds != KINDS.index(c.object_type)) or not np.allclose(
+            np.asarray(plans["object_sizes"])[:, :len(c.object_sizes)], c.object_sizes, atol=1e-6):
+        raise ConfigError(f"the plans are for other objects than this scene's {c.object_type} {tuple(c.object_sizes)} m")
+    pad = c.lookahead_frames * c.lookahead_stride + c.settle_steps + max(c.drive_lead_steps, 1) + 1
+    edge = lambda a: np.concatenate([a, np.repeat(a[:, -1:], pad, axis=1)], axis=1)  # noqa: E731
+    arm_q = edge(np.asarray(plans["arm_q"], np.float64))
+    dt = c.scene.ctrl_dt
+    arm_vel = np.gradient(arm_q, dt, axis=1)
+    arm_target = arm_q + env.arm_lag_s * arm_vel
+    phi = edge(np.asarray(plans["phi"], np.float64))
+    led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
+    bound = c.action_limit * c.action_scale
+    drive = np.clip(led[..., None] * grip.direction / grip.phi_scale, -bound, bound)
+    q_settled = grip.qpos[np.asarray(env.base.hand_qadr)]
+    q_hand_ref = q_settled + phi[..., None] * grip.dq_dphi
+    hand_vel = np.gradient(phi, dt, axis=1)[..., None] * grip.dq_dphi
+    stick_pos, stick_quat = edge(np.asarray(plans["stick_pos"])), edge(np.asarray(plans["stick_quat"]))
+    object_pos, object_quat = edge(np.asarray(plans["object_pos"])), edge(np.asarray(plans["object_quat"]))
+    stick_vel = np.concatenate([np.gradient(stick_pos, dt, axis=1),
+                                body_rates(stick_quat.swapaxes(1, 2), dt).swapaxes(1, 2)], axis=-1)
+    object_vel = np.concatenate([np.gradient(object_pos, dt, axis=1), body_rates(object_quat, dt)], axis=-1)
+    palm_pos, palm_rot = jax.jit(jax.vmap(jax.vmap(arm_forward)))(jnp.asarray(arm_q, jnp.float32))
+    palm_pos, palm_rot = np.asarray(palm_pos), np.asarray(palm_rot)
+    sp_palm = np.einsum("nlji,nlkj->nlki", palm_rot, stick_pos - palm_pos[:, :, None])
+    palm_inv = np.asarray(quat_conj(mat_to_quat(jnp.asarray(palm_rot))))
+    sq_palm = np.asarray(quat_mul(jnp.asarray(np.repeat(palm_inv[:, :, None], 2, axis=2)), jnp.asarray(stick_quat)))
+    n = len(kinds)
+    feats = np.asarray(shape_features(jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), env.shape)))
+    f32, i32 = jnp.float32, jnp.int32
+    tasks = Tasks(
+        arm_q=jnp.asarray(arm_q, f32), arm_target=jnp.asarray(arm_target, f32), arm_vel=jnp.asarray(arm_vel, f32),
+        stick_pos=jnp.asarray(stick_pos, f32), stick_quat=jnp.asarray(stick_quat, f32),
+        object_pos=jnp.asarray(object_pos, f32), object_quat=jnp.asarray(object_quat, f32),
+        stick_vel=jnp.asarray(stick_vel, f32), object_vel=jnp.asarray(object_vel, f32),
+        stick_pos_palm=jnp.asarray(sp_palm, f32), stick_quat_palm=jnp.asarray(sq_palm, f32),
+        phase=jnp.asarray(edge(plans["phase"]), i32), q_hand_ref=jnp.asarray(q_hand_ref, f32),
+        hand_vel=jnp.asarray(hand_vel, f32),
+        drive=jnp.asarray(drive, f32), n_steps=jnp.asarray(plans["n_steps"], i32),
+        goal=jnp.asarray(plans["target_pos"], f32), rest_z=jnp.full((n,), env.rest_z, f32), shape=jnp.asarray(feats, f32),
+        base_qpos=jnp.asarray(grip.qpos, f32), ctrl_base=jnp.asarray(grip.ctrl, f32),
+        contact_local=jnp.asarray(grip.contact_local, f32), contact_stick=jnp.asarray(grip.contact_stick, i32),
+        contact_mask=jnp.asarray(grip.contact_mask, f32), start_task=jnp.zeros(c.n_starts, i32),
+        start_t=jnp.zeros(c.n_starts, i32), episode_len=jnp.asarray(episode_len or c.episode_steps, i32))
+    return draw_starts(env, tasks, key)
+
+
+def body_rates(quat: np.ndarray, dt: float) -> np.ndarray:
+    """(…, L, 3) body-frame angular velocity (rad/s) of an orientation track (…, L, 4) (forward
+    differences, the last step repeated): what a free joint's qvel[3:6] holds."""
+    q = jnp.asarray(quat, jnp.float32)
+    rel = quat_mul(quat_conj(q[..., :-1, :]), q[..., 1:, :])
+    rel = rel * jnp.where(rel[..., :1] < 0, -1.0, 1.0)  # the short way round
+    vec = rel[..., 1:]
+    norm = jnp.linalg.norm(vec, axis=-1, keepdims=True)
+    angle = 2.0 * jnp.arctan2(norm, rel[..., :1])
+    w = np.asarray(jnp.where(norm > 1e-9, vec / jnp.maximum(norm, 1e-12) * angle, 2.0 * vec)) / dt
+    return np.concatenate([w, w[..., -1:, :]], axis=-2)
+
+
+def draw_starts(env: RelocationEnv, tasks: Tasks, key: jax.Array) -> Tasks:
+    """New S starts: uniform tasks; a share ``start_at_zero`` at t = 0, the rest uniform over
+    the plan's steps. Pure (jittable)."""
+    s = env.config.n_starts
+    k_task, k_t, k_zero = jax.random.split(key, 3)
+    task = jax.random.randint(k_task, (s,), 0, tasks.n_steps.shape[0])
+    t = jnp.floor(jax.random.uniform(k_t, (s,)) * (tasks.n_steps[task] - 1)).astype(jnp.int32)
+    t = jnp.where(jax.random.uniform(k_zero, (s,)) < env.config.start_at_zero, 0, t)
+    return dataclasses.replace(tasks, start_task=task.astype(jnp.int32), start_t=t)
+
+
+def with_episode_len(tasks: Tasks, steps: int) -> Tasks:
+    return dataclasses.replace(tasks, episode_len=jnp.asarray(steps, jnp.int32))
+
+
+def curriculum(epoch: int, first_len: int, first_epochs: int, every: int, step: int, longest: int) -> int:
+    """Episode length (control steps) at ``epoch``: ``first_len`` for ``first_epochs`` epochs, then
+    ``step`` more every ``every`` epochs, at most ``longest`` (paper: 100 for 5000 epochs, then
+    +100 every 500)."""
+    if epoch < first_epochs:
+        return first_len
+    return int(min(first_len + step * (1 + (epoch - first_epochs) // every), longest))
+
+
+# ---------------------------------------------------------------------------------- evaluation
+def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: PhysicsParams | None = None):
+    """Every task of the bank from its start (t = 0) for ``steps`` control steps, without resets
+    (the physics runs on after a lost grip: the evaluation looks where the object ends).
+    ``policy``: obs (N, obs) → action (N, act), or None for the open-loop plan (zero action).
+    Returns per step (steps, N): object centre (…, 3), speed, reward, done; and qpos (steps, N, nq)."""
+    n = tasks.n_tasks
+    bank = dataclasses.replace(tasks, start_task=jnp.arange(n, dtype=jnp.int32), start_t=jnp.zeros(n, jnp.int32),
+                               episode_len=jnp.asarray(10 ** 6, jnp.int32))
+    start = jax.vmap(env.reset, in_axes=(None, None, 0, None))(jax.random.key(0), bank, jnp.arange(n), params)
+    step = jax.vmap(env.step, in_axes=(0, 0, None, None))
+
+    def body(s, _):
+        action = jnp.zeros((n, env.action_size)) if policy is None else policy(s.obs)
+        nxt = step(s, action, bank, params)
+        pos, _, vel = jax.vmap(env.object_world)(nxt.pipeline_state)
+        return nxt, (pos, jnp.linalg.norm(vel, axis=-1), nxt.reward, nxt.done, nxt.pipeline_state.qpos)
+
+    _, (pos, speed, reward, done, qpos) = jax.lax.scan(body, start, None, length=steps)
+    return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos}
+
+
+def judge(env: RelocationEnv, tasks: Tasks, played: dict) -> dict[str, np.ndarray]:
+    """The success rule (README "Relocation success"): ``settle_steps`` after its plan's end, the
+    object's centre is within ``success_distance`` of the goal and rests on the table (height
+    within ``rest_height_tolerance`` of its resting height, speed below ``rest_speed``). Also:
+    the final distance (m) and the mean reward per step until the plan's end."""
+    c = env.config
+    n_steps = np.asarray(tasks.n_steps)
+    end = np.minimum(n_steps - 1 + c.settle_steps, played["object_pos"].shape[0]) - 1  # index of the judged step
+    idx = np.arange(len(n_steps))
+    pos = np.asarray(played["object_pos"])[end, idx]
+    speed = np.asarray(played["object_speed"])[end, idx]
+    dist = np.linalg.norm(pos - np.asarray(tasks.goal), axis=-1)
+    resting = (np.abs(pos[:, 2] - np.asarray(tasks.rest_z)) < c.rest_height_tolerance) & (speed < c.rest_speed)
+    success = (dist < c.success_distance) & resting
+    reward = np.asarray(played["reward"])
+    mask = np.arange(reward.shape[0])[:, None] < (n_steps - 1)[None]
+    return {"success": success, "distance_m": dist, "resting": resting,
+            "reward_per_step": np.sum(reward * mask, axis=0) / np.maximum(n_steps - 1, 1)}

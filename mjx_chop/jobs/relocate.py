@@ -1,0 +1,290 @@
+"""`mjx-chop relocate`: the relocation controller of one style (paper §4, §6–7).
+
+Steps: the style's IK grip at its default x; the physical opening search on the grip maneuvers
+(the hand motion that opens the sticks, ``control/opening.py``); the grip settled in the
+relocation scene; a planner for the pair as that grip holds it; training and held-out tasks
+planned in batches; the open-loop baseline (the plan's arm and hand targets, no policy); PPO
+(``control/ppo.py``, the relocation env in place of the maneuvers) with the episode-length
+curriculum; the success evaluation of the trained policy on the same held-out tasks.
+
+Run directory: ``config.json`` (a resume with another config is refused), ``setup.npz`` (grip,
+opening, tasks: a resume reuses them), ``checkpoint.npz`` (train state after each call, atomic),
+``history.json``; results: ``eval.json``, ``learning_curve.png``, ``rollout.gif``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_chop.control.opening import OpeningSearch, search_opening
+from mjx_chop.control.ppo import PPOConfig, cpu_budget, make_train, paper_budget
+from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, Tasks, curriculum, draw_starts,
+                                         judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len)
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
+from mjx_chop.errors import ConfigError, unknown
+from mjx_chop.grip.ik import GripIK
+from mjx_chop.grip.styles import parse_style
+from mjx_chop.io import provenance, write_json
+from mjx_chop.jobs.sweep import load_state, save_state
+from mjx_chop.planner.datasets import grasp_setup_from_poses
+from mjx_chop.planner.plan import STATUS_CODE, Planner, PlannerConfig, Trajectory
+from mjx_chop.planner.tasks import TaskDistribution, generate
+
+BUDGET_NAMES = ("cpu", "paper")
+CHECKPOINT = "checkpoint.npz"
+
+
+@dataclasses.dataclass(frozen=True)
+class RelocateRunConfig:
+    """One relocation run. Planner speeds: a held grip slips when the hand moves fast (notes of
+    issue 12), so the tasks are planned slower than the paper's 0.25 m/s."""
+
+    style: str = "standard"
+    budget: str = "cpu"
+    seed: int = 0
+    train_tasks: int = 64
+    eval_tasks: int = 50
+    env: RelocationConfig = RelocationConfig()
+    plan_speed: float = 0.1  # m/s
+    plan_turn_rate: float = 0.5  # rad/s
+    plan_max_steps: int = 1200  # 12 s
+    num_epochs: int | None = None  # None: the budget's
+    # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest
+    curriculum_first_epochs: int = 40
+    curriculum_every: int = 16
+    curriculum_step: int = 100
+    curriculum_longest: int = 400
+
+    def validate(self) -> None:
+        if self.budget not in BUDGET_NAMES:
+            raise unknown("budget", self.budget, BUDGET_NAMES)
+        parse_style(self.style)
+        self.env.validate()
+        for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if not (self.plan_speed > 0 and self.plan_turn_rate > 0):
+            raise ConfigError(f"plan_speed={self.plan_speed} and plan_turn_rate={self.plan_turn_rate} must be > 0")
+
+    def ppo(self) -> PPOConfig:
+        """The named budget without the imitation warm start (the policy is residual on the
+        planned targets: zero action already is the open-loop plan), σ 0.2 → 0.05."""
+        base = cpu_budget if self.budget == "cpu" else paper_budget
+        changes: dict[str, Any] = {"imitation_steps": 0}
+        if self.budget == "cpu":
+            epochs = self.num_epochs or 160
+            changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05,
+                        "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
+        elif self.num_epochs:
+            changes["num_epochs"] = self.num_epochs
+        return base(**changes)
+
+    def planner_config(self) -> PlannerConfig:
+        return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["ppo"] = dataclasses.asdict(self.ppo())
+        return d
+
+
+def _plans_of(batch: dict) -> dict[str, np.ndarray]:
+    res, q = batch["results"], batch["queries"]
+    ok = np.flatnonzero(np.asarray(res.status) == STATUS_CODE["ok"])
+    out = {f: np.asarray(getattr(res.trajectory, f))[ok] for f in Trajectory._fields}
+    out["object_kind"] = np.asarray(q.shape.kind)[ok]
+    out["object_sizes"] = np.asarray(q.shape.sizes)[ok]
+    out["target_pos"] = np.asarray(q.target_pos)[ok]
+    return out
+
+
+def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
+    """Grip, opening, settled relocation grip, planner and the planned train / held-out tasks
+    (host side, numpy). ``setup["timings_s"]`` records each step's wall time."""
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    style = parse_style(config.style)
+    tracking = TrackingEnv(TrackingConfig())
+    ik = GripIK(tracking.mj_model, tracking.info)
+    x = jnp.asarray(ik.default_x(style))[None]
+    sa = jax.tree.map(lambda a: jnp.stack([a]), ik.style_arrays(style))
+    result = ik.solve_batch(x, sa)
+    q_hand = np.asarray(result.q[0])
+    points = np.asarray(ik.contact_points(x[0], result.theta[0], jax.tree.map(lambda a: a[0], sa)))
+    static = stack_grips([make_grip(tracking, style, q_hand, points)])
+    times["grip_ik_and_settle"] = time.perf_counter() - t
+    t = time.perf_counter()
+    search = OpeningSearch()
+    opening = search_opening(tracking, static, search, progress)
+    times["opening_search"] = time.perf_counter() - t
+    phi_scale = float(np.mean([m.max_opening for m in tracking.config.maneuvers]))
+    t = time.perf_counter()
+    env = RelocationEnv(config.env)
+    grip = make_relocation_grip(env, style, q_hand, points, opening.dq_dphi[0], opening.direction[0], phi_scale)
+    times["relocation_settle"] = time.perf_counter() - t
+    t = time.perf_counter()
+    geom, frame = grasp_setup_from_poses(grip.stick_pos_palm, grip.stick_quat_palm, env.config.scene.stick_half_length,
+                                         env.config.scene.stick_radius)
+    planner = Planner.from_shipped(config.planner_config(), morphology=env.config.scene.morphology, grip=(geom, frame))
+    dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
+    n = config.train_tasks + config.eval_tasks
+    # 1.25 × the tasks wanted (some queries do not plan), in chunks of 32
+    batch = generate(planner, int(np.ceil(1.25 * n / 32) * 32), config.seed, dist, chunk=32)
+    plans = _plans_of(batch)
+    if len(plans["n_steps"]) < n:
+        raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned "
+                          f"({batch['status_counts']}); ask for fewer tasks")
+    times["planning"] = time.perf_counter() - t
+    train = {k: v[:config.train_tasks] for k, v in plans.items()}
+    held_out = {k: v[config.train_tasks:n] for k, v in plans.items()}
+    return {"env": env, "grip": grip, "train_plans": train, "eval_plans": held_out, "timings_s": times,
+            "planned_share": batch["planned_share"], "status_counts": batch["status_counts"],
+            "opening": {"stick_score": float(opening.stick_score[0]), "zero_stick_score": float(opening.zero_stick_score[0]),
+                        "direction_rad": opening.direction[0].tolist(), "phi_scale_rad": phi_scale}}
+
+
+def evaluate(env: RelocationEnv, tasks: Tasks, policy=None) -> dict[str, Any]:
+    """Success of ``policy`` (obs → action, batched; None: the open-loop plan) on every task."""
+    steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
+    played = jax.jit(lambda tk: play_tasks(env, tk, policy, steps))(tasks)
+    verdict = judge(env, tasks, played)
+    done = np.asarray(played["done"]) > 0
+    first_done = np.where(done.any(axis=0), np.argmax(done, axis=0), -1)
+    return {"success": verdict["success"].astype(bool).tolist(), "success_rate": float(np.mean(verdict["success"])),
+            "distance_m": np.round(verdict["distance_m"], 4).tolist(), "resting": verdict["resting"].astype(bool).tolist(),
+            "reward_per_step": np.round(verdict["reward_per_step"], 4).tolist(),
+            "mean_reward_per_step": float(np.mean(verdict["reward_per_step"])),
+            "first_done_step": first_done.tolist(), "n_steps": np.asarray(tasks.n_steps).tolist(),
+            "_qpos": np.asarray(played["qpos"])}
+
+
+def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, overwrite: bool = False,
+                 progress: bool = True, command: str = "", stop_after: int | None = None) -> dict[str, Any]:
+    """The whole run (see the module docstring); returns the evaluation record. A run folder with
+    a checkpoint resumes from it (the setup is recomputed: it is deterministic); ``stop_after``:
+    stop after that many jitted calls of this session."""
+    config.validate()
+    origin = provenance(command, config.to_dict())
+    os.makedirs(out_dir, exist_ok=True)
+    cfg_path = os.path.join(out_dir, "config.json")
+    if os.path.exists(cfg_path) and not overwrite:
+        with open(cfg_path) as f:
+            if json.load(f) != json.loads(json.dumps(config.to_dict())):
+                raise ConfigError(f"{out_dir} holds a run with another config; pass --overwrite to start over")
+    write_json(config.to_dict(), cfg_path)
+    t_start = time.perf_counter()
+    s = setup(config, progress)
+    env = s["env"]
+    key = jax.random.key(config.seed)
+    train_tasks = make_tasks(env, s["grip"], s["train_plans"], jax.random.fold_in(key, 1))
+    eval_tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(key, 2))
+    t = time.perf_counter()
+    open_loop = evaluate(env, eval_tasks)
+    if progress:
+        print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {open_loop['success_rate']:.2f}, "
+              f"reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
+    ppo = config.ppo()
+    tr = make_train(env, ppo)
+    init, run_epochs = jax.jit(tr.init), jax.jit(tr.run_epochs)
+    reset_all = jax.jit(jax.vmap(env.reset, in_axes=(0, None, 0, None)))
+    ts = init(jax.random.fold_in(key, 3), train_tasks)
+    history: list[dict] = []
+    ckpt = os.path.join(out_dir, CHECKPOINT)
+    done_calls = 0
+    if os.path.exists(ckpt) and not overwrite:
+        ts, extra = load_state(ckpt, ts)
+        history, done_calls = extra["history"], int(extra["calls"])
+        if progress:
+            print(f"resumed from {ckpt} after {done_calls} calls (epoch {int(ts.epoch)})", flush=True)
+    n_calls = ppo.num_epochs // ppo.epochs_per_call
+    t_train = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
+    for call in range(done_calls, n_calls):
+        if stop_after is not None and call - done_calls >= stop_after:
+            return {"stopped_after_calls": call}
+        epoch = call * ppo.epochs_per_call
+        length = curriculum(epoch, env.config.episode_steps, config.curriculum_first_epochs, config.curriculum_every,
+                            config.curriculum_step, config.curriculum_longest)
+        train_tasks = draw_starts(env, with_episode_len(train_tasks, length), jax.random.fold_in(key, 100 + call))
+        first = reset_all(jax.random.split(jax.random.fold_in(key, 200 + call), env.n_maneuvers), train_tasks,
+                          jnp.arange(env.n_maneuvers), None)
+        ts = ts.replace(first_states=first)
+        ts, metrics = run_epochs(ts, train_tasks)
+        metrics = jax.tree.map(np.asarray, metrics)
+        wall = time.perf_counter() - t_train
+        steps = int(metrics["env_steps"][-1])
+        row = {"epoch": int(ts.epoch), "env_steps": steps, "wall_s": wall, "episode_len": length,
+               "reward_per_step": float(np.mean(metrics["reward"])), "lost_per_step": float(np.mean(metrics["lost"]))}
+        history.append(row)
+        save_state(ckpt, ts, {"history": history, "calls": call + 1})
+        if progress:
+            eta = wall / (call + 1) * (n_calls - call - 1)
+            print(f"epoch {row['epoch']:4d}/{ppo.num_epochs}  {steps / wall:,.0f} samples/s  episode {length}  "
+                  f"reward/step {row['reward_per_step']:.4f}  lost/step {row['lost_per_step']:.4f}  ETA {eta:.0f} s", flush=True)
+    train_s = time.perf_counter() - t_train
+
+    def policy(obs):
+        return tr.policy_mean(ts.normalizer, ts.params, obs)
+
+    trained = evaluate(env, eval_tasks, policy)
+    record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
+              "open_loop_success": open_loop["success_rate"], "throw_success": None,
+              "policy": {k: v for k, v in trained.items() if not k.startswith("_")},
+              "open_loop": {k: v for k, v in open_loop.items() if not k.startswith("_")},
+              "samples_per_s": history[-1]["env_steps"] / train_s if history else 0.0, "train_wall_s": train_s,
+              "total_wall_s": time.perf_counter() - t_start, "setup": {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")},
+              "history": history, "provenance": origin}
+    os.makedirs(results_dir, exist_ok=True)
+    write_json(record, os.path.join(results_dir, "eval.json"))
+    plot_history(history, open_loop["mean_reward_per_step"], os.path.join(results_dir, "learning_curve.png"),
+                 f"relocation, {config.style}, budget {config.budget}, seed {config.seed}")
+    render_task(env, trained["_qpos"][:, 0], os.path.join(results_dir, "rollout.gif"))
+    return record
+
+
+def plot_history(history: list[dict], open_loop_reward: float, path: str, title: str) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mjx_chop.io import save_figure
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    steps = [r["env_steps"] / 1e6 for r in history]
+    ax[0].plot(steps, [r["reward_per_step"] for r in history], "o-", label="training reward per step")
+    ax[0].set_xlabel("env steps (M)")
+    ax[0].legend()
+    ax[1].plot(steps, [r["episode_len"] for r in history], "o-")
+    ax[1].set_xlabel("env steps (M)")
+    ax[1].set_ylabel("curriculum episode length (steps)")
+    fig.suptitle(f"{title}; open-loop plan reward/step {open_loop_reward:.3f} (held-out)")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def render_task(env: RelocationEnv, qpos: np.ndarray, path: str, every: int = 4) -> str:
+    """A GIF of one played task (qpos (T, nq)), 25 fps."""
+    import mujoco
+
+    from mjx_chop.io import save_gif
+
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    frames = []
+    with mujoco.Renderer(m, 240, 320) as r:
+        cam = mujoco.MjvCamera()
+        cam.lookat[:] = [0.05, 0.03, 0.1]
+        cam.distance, cam.azimuth, cam.elevation = 0.6, 150.0, -25.0
+        for k in range(0, len(qpos), every):
+            d.qpos[:] = qpos[k]
+            mujoco.mj_forward(m, d)
+            r.update_scene(d, cam)
+            frames.append(r.render())
+    return save_gif(path, frames, 0.01 * every)

@@ -1,0 +1,199 @@
+"""The relocation task env (issue 12): stepping against native MuJoCo, reward terms on a known
+state, the reference state's velocities, the curriculum, the success rule, one compile for any
+task bank, refusals. A synthetic plan (the arm turning its wrist over a box on the table) keeps
+it free of the planner and the grip IK."""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, body_rates, curriculum,
+                                         draw_starts, judge, make_tasks, with_episode_len)
+from mjx_chop.errors import ConfigError
+from mjx_chop.planner.arm_ik import forward
+from mjx_chop.planner.grasp import KINDS
+from mjx_chop.rotations import mat_to_quat, quat_mul
+from mjx_chop.scene.builder import STICK_NAMES
+
+L = 30  # plan steps
+NATIVE_TOL = 1e-6  # qpos, env step vs MjData stepped with the same targets
+BOX = (0.015, 0.015, 0.015)
+ARCCOS_F32 = 1e-3  # rad: arccos of a float32 dot product of equal unit vectors is ~3e-4, not 0
+
+
+@pytest.fixture(scope="module")
+def env() -> RelocationEnv:
+    return RelocationEnv(RelocationConfig(n_starts=4, impl="c", nthread=1, settle_steps=5))
+
+
+def _grip(env: RelocationEnv) -> RelocationGrip:
+    """The scene keyframe's grip (no IK): sticks where the keyframe holds them, no contacts."""
+    m = env.mj_model
+    key = m.key("grip")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, key.id)
+    mujoco.mj_forward(m, d)
+    pos = np.stack([d.sensor(f"{s}_pos").data.copy() for s in STICK_NAMES])
+    quat = np.stack([d.sensor(f"{s}_quat").data.copy() for s in STICK_NAMES])
+    f = env.n_fingers
+    return RelocationGrip(qpos=key.qpos.copy(), ctrl=key.ctrl.copy(), stick_pos_palm=pos, stick_quat_palm=quat,
+                          contact_local=np.zeros((f, 3)), contact_stick=np.zeros(f, int), contact_mask=np.zeros(f),
+                          dq_dphi=np.zeros(env.action_size), direction=np.zeros(env.action_size), phi_scale=0.13)
+
+
+def _plans(env: RelocationEnv, grip: RelocationGrip, n: int = 2) -> dict[str, np.ndarray]:
+    """n plans: the wrist turns at 0.3 rad/s from the keyframe arm; sticks follow the palm; the
+    box rests on the table at (0.05, 0.01·i)."""
+    arm0 = grip.qpos[env.arm_qadr]
+    t = np.arange(L) * 0.01
+    out = {k: [] for k in ("arm_q", "stick_pos", "stick_quat", "object_pos", "object_quat", "phi", "phase")}
+    for i in range(n):
+        arm = np.repeat(arm0[None], L, axis=0)
+        arm[:, 6] += 0.3 * (1 + i) * t
+        p, r = jax.vmap(forward)(jnp.asarray(arm, jnp.float32))
+        p, r = np.asarray(p), np.asarray(r)
+        out["arm_q"].append(arm)
+        out["stick_pos"].append(p[:, None] + np.einsum("lij,kj->lki", r, grip.stick_pos_palm))
+        pq = np.asarray(mat_to_quat(jnp.asarray(r)))
+        out["stick_quat"].append(np.asarray(quat_mul(jnp.asarray(np.repeat(pq[:, None], 2, 1)),
+                                                     jnp.asarray(np.broadcast_to(grip.stick_quat_palm, (L, 2, 4))))))
+        out["object_pos"].append(np.tile([0.05, 0.01 * i, env.rest_z], (L, 1)))
+        out["object_quat"].append(np.tile([1.0, 0, 0, 0], (L, 1)))
+        out["phi"].append(np.zeros(L))
+        out["phase"].append(np.zeros(L, int))
+    plans = {k: np.asarray(v) for k, v in out.items()}
+    plans |= {"n_steps": np.full(n, L), "object_kind": np.full(n, KINDS.index("box")),
+              "object_sizes": np.tile(BOX, (n, 1)), "target_pos": np.tile([0.08, 0.02, env.rest_z], (n, 1))}
+    return plans
+
+
+@pytest.fixture(scope="module")
+def tasks(env):
+    grip = _grip(env)
+    return make_tasks(env, grip, _plans(env, grip), jax.random.key(0))
+
+
+def test_step_matches_native_mujoco(env, tasks) -> None:
+    """The env's steps are MuJoCo's: replaying its PD targets on an MjData from the same start
+    gives the same states; the arm's targets are the plan's with velocity feed-forward."""
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    s = reset(jax.random.key(0), tasks, 0)
+    task = int(s.info["task"])
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+    d.qvel[:] = np.asarray(s.pipeline_state.qvel)
+    np.testing.assert_allclose(d.qvel[env.arm_dofadr], np.asarray(tasks.arm_vel[task, int(s.info["t"])]), atol=1e-6)
+    rng = np.random.default_rng(0)
+    for k in range(6):
+        s = step(s, jnp.asarray(rng.normal(size=env.action_size), jnp.float32), tasks)
+        ctrl = np.asarray(s.pipeline_state.ctrl)
+        t = int(s.info["t"])
+        np.testing.assert_allclose(ctrl[env.arm_actuators], np.clip(np.asarray(tasks.arm_target[task, t]),
+                                   m.actuator_ctrlrange[env.arm_actuators, 0], m.actuator_ctrlrange[env.arm_actuators, 1]), atol=1e-6)
+        d.ctrl[:] = ctrl
+        for _ in range(env.config.scene.n_substeps):
+            mujoco.mj_step(m, d)
+        np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos), d.qpos, atol=NATIVE_TOL)
+    assert float(s.done) == 0.0  # the slow wrist turn keeps the grip
+
+
+def test_reward_terms_on_a_known_state(env, tasks) -> None:
+    """At the planned state every error is 0; moving the box 1 cm costs 40 · 0.01 on obj_pos
+    alone, moving a stick 1 cm costs 40 · 0.01 on chop_pos; a stick 5 cm out of the hand is lost."""
+    s = jax.jit(env.reset)(jax.random.key(0), tasks, 0)
+    task, t = s.info["task"], s.info["t"]
+    p = s.pipeline_state
+    terms = env._terms(p, tasks, task, t)
+    for k in ("reward/hand", "reward/chop_pos", "reward/obj_pos"):
+        assert abs(float(terms[k])) < 1e-5, (k, float(terms[k]))
+    for k in ("reward/chop_rot", "reward/obj_rot"):  # 10 · Θ, Θ from a float32 arccos near 1
+        assert abs(float(terms[k])) < 10 * ARCCOS_F32, (k, float(terms[k]))
+    q = p.qpos.at[env.object_qadr].add(0.01)
+    moved = env._terms(p.replace(qpos=q), tasks, task, t)
+    assert float(moved["reward/obj_pos"]) == pytest.approx(-0.4, abs=1e-4)
+    assert abs(float(moved["reward/chop_pos"])) < 1e-5 and float(moved["lost"]) == 0.0
+    q = p.qpos.at[env.stick_qadr[1] + 2].add(0.01)
+    moved = env._terms(p.replace(qpos=q), tasks, task, t)
+    assert float(moved["reward/chop_pos"]) == pytest.approx(-0.4, abs=1e-4)
+    # "lost" reads the palm-frame sensors: a stick 5 cm out of the hand after a forward pass
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(p.qpos)
+    d.qpos[env.stick_qadr[1] + 2] -= 0.05
+    mujoco.mj_forward(m, d)
+    far = p.replace(qpos=jnp.asarray(d.qpos, jnp.float32), sensordata=jnp.asarray(d.sensordata, jnp.float32))
+    assert float(env._terms(far, tasks, task, t)["lost"]) == 1.0
+    assert s.obs.shape == (env.observation_size,) and bool(jnp.all(jnp.isfinite(s.obs)))
+
+
+def test_reference_state_velocities_integrate_to_the_next_pose() -> None:
+    """The body angular velocity given to a free joint at reset turns it onto the plan's next
+    orientation in one control step (MuJoCo's own integrator)."""
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    angles = 0.02 * np.arange(5)
+    quat = np.stack([np.r_[np.cos(a / 2), np.sin(a / 2) * axis] for a in angles])
+    base = np.array([0.9, 0.1, -0.3, 0.3]) / np.linalg.norm([0.9, 0.1, -0.3, 0.3])
+    quat = np.asarray(quat_mul(jnp.asarray(np.broadcast_to(base, quat.shape)), jnp.asarray(quat)))
+    w = body_rates(quat, 0.01)
+    m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
+    qpos = np.r_[0.0, 0.0, 0.0, quat[1]].astype(float)
+    mujoco.mj_integratePos(m, qpos, np.r_[0.0, 0.0, 0.0, w[1]].astype(float), 0.01)
+    np.testing.assert_allclose(qpos[3:], quat[2], atol=1e-6)
+
+
+def test_curriculum_schedule() -> None:
+    """Paper: 100 steps for the first 5000 epochs, then +100 every 500."""
+    assert [curriculum(e, 100, 5000, 500, 100, 10 ** 6) for e in (0, 4999, 5000, 5499, 5500, 6000)] == \
+        [100, 100, 200, 200, 300, 400]
+    assert curriculum(10 ** 5, 100, 50, 10, 100, 400) == 400
+
+
+def test_success_rule(env, tasks) -> None:
+    """Judged settle_steps after the plan's end: near the goal and resting → success; near but
+    moving, or far, → not."""
+    goal = np.asarray(tasks.goal)
+    steps = L + env.config.settle_steps
+    pos = np.repeat(goal[None], steps, axis=0).copy()
+    speed = np.zeros((steps, 2))
+    pos[:, 1] += [0.03, 0.0, 0.0]  # task 1 ends 3 cm off
+    played = {"object_pos": pos, "object_speed": speed, "reward": np.ones((steps, 2))}
+    v = judge(env, tasks, played)
+    assert v["success"].tolist() == [True, False]
+    speed[:, 0] = 0.2
+    assert judge(env, tasks, played)["success"].tolist() == [False, False]
+
+
+def test_one_compile_for_any_bank_and_curriculum(env, tasks) -> None:
+    """Other starts, another episode length and other plans are data: one compile."""
+    step = jax.jit(env.step)
+    s = env.reset(jax.random.key(0), tasks, 0)
+    step(s, jnp.zeros(env.action_size), tasks)
+    other = with_episode_len(draw_starts(env, tasks, jax.random.key(5)), 300)
+    other = dataclasses.replace(other, arm_target=other.arm_target + 0.01)
+    out = step(s, jnp.zeros(env.action_size), other)
+    assert step._cache_size() == 1
+    assert bool(jnp.all(jnp.isfinite(out.obs)))
+
+
+def test_refusals(env) -> None:
+    grip = _grip(env)
+    plans = _plans(env, grip, 1)
+    plans["object_kind"] = np.full(1, KINDS.index("sphere"))
+    with pytest.raises(ConfigError, match="other objects"):
+        make_tasks(env, grip, plans, jax.random.key(0))
+    with pytest.raises(ConfigError):
+        RelocationConfig(object_type="cone").validate()
+    with pytest.raises(ConfigError):
+        RelocationConfig(object_sizes=(0.05, 0.015, 0.015)).validate()
+    from mjx_chop.jobs.relocate import RelocateRunConfig
+
+    with pytest.raises(ConfigError, match="budget"):
+        RelocateRunConfig(budget="huge").validate()
+    with pytest.raises(ConfigError):
+        RelocateRunConfig(style="no-such-style").validate()
