@@ -8,7 +8,8 @@ task bank as data (``Tasks``), so one compiled program trains on any set of plan
 maneuver).
 
 * Scene: arm + hand + sticks + table + one object (type and sizes fixed per compiled scene;
-  tasks vary its start, yaw and goal), noslip 10 and hand kv 0.5 as the grip maneuvers.
+  tasks vary its start, yaw and goal), noslip 10 and hand kv 0.5 as the grip maneuvers, a
+  stiffer hand (kp 18) pressing 24 mm (``RelocationConfig.hand_kp``, ``press``).
 * Targets: the arm's servos follow the planned arm angles with velocity feed-forward,
   q*(t) = q_plan(t) + (kv/kp)·q̇_plan(t) (a position servo with damping kv lags a ramp by
   kv/kp: 0.1 s on the shoulder); the hand's targets are the pressed grip pose plus the open-loop
@@ -82,7 +83,13 @@ class RelocationConfig:
     object_lost_distance: float | None = 0.05  # m, object from its plan → done; None: never
     max_qvel: float = 200.0
     touch_scale: float = 0.1  # 1/N
-    press: float = 0.012  # m, as the grip maneuvers
+    # The hand's servos and press. With the grip stage's kp 6 N·m/rad and 12 mm of press the
+    # standard grip dropped a stick in 5 of 6 tasks when the arm turned, slowly (3 s), from the
+    # start pose to the plan's grasp pose; kp 18 with 24 mm held all 6 (≤ 4 mm drift; notes of
+    # issue 12). The opening search of the relocation job runs with the same hand.
+    hand_kp: float = 18.0  # N·m/rad
+    hand_kv: float = 0.5  # N·m·s/rad (the grip maneuvers')
+    press: float = 0.024  # m
     drive_lead_steps: int = 3  # the hand's drive leads φ(t) (filter and servo lag)
     settle_steps: int = 50  # control steps after the plan's end before success is judged (0.5 s)
     success_distance: float = 0.02  # m, object centre from its goal
@@ -92,7 +99,8 @@ class RelocationConfig:
     @property
     def scene(self) -> SceneConfig:
         return SceneConfig(table=True, objects=(ObjectSpec(self.object_type, tuple(self.object_sizes), PARK_XY),),
-                           contact_set="tips", noslip_iterations=self.noslip_iterations, hand_kv=0.5)
+                           contact_set="tips", noslip_iterations=self.noslip_iterations, hand_kp=self.hand_kp,
+                           hand_kv=self.hand_kv)
 
     def validate(self) -> None:
         self.scene.validate()

@@ -27,7 +27,7 @@ from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop.control.ppo import PPOConfig, cpu_budget, make_train, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, Tasks, curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len)
-from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, stack_grips
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, stack_grips
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.ik import GripIK
 from mjx_chop.grip.styles import parse_style
@@ -79,7 +79,7 @@ class RelocateRunConfig:
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
-            epochs = self.num_epochs or 160
+            epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
@@ -111,7 +111,10 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     times: dict[str, float] = {}
     t = time.perf_counter()
     style = parse_style(config.style)
-    tracking = TrackingEnv(TrackingConfig())
+    # the grip maneuvers with the relocation scene's hand (servo gains, press): the opening
+    # direction searched there is the drive the relocation plays
+    tracking = TrackingEnv(TrackingConfig(scene=maneuver_scene(config.env.noslip_iterations).replace(
+        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv), press=config.env.press))
     ik = GripIK(tracking.mj_model, tracking.info)
     x = jnp.asarray(ik.default_x(style))[None]
     sa = jax.tree.map(lambda a: jnp.stack([a]), ik.style_arrays(style))
