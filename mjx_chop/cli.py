@@ -458,6 +458,16 @@ def cmd_relocate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_play(args: argparse.Namespace) -> int:
+    """Reload a relocation run's policy and render one held-out task."""
+    from mjx_chop.jobs import relocate
+
+    out = relocate.play(args.run, args.out, args.task)
+    print(f"task {args.task}: {'success' if out['success'] else 'failure'} (object {out['distance_m']:.3f} m from its "
+          f"goal); written {out['gif']}")
+    return 0
+
+
 def cmd_bench_plan(args: argparse.Namespace) -> int:
     from mjx_chop.bench import plan as bench_plan
 
@@ -607,6 +617,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--overwrite", action="store_true", help="start over instead of resuming")
     s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
     s.set_defaults(fn=cmd_relocate)
+    s = sub.add_parser("play", help="render a relocation run's policy on one held-out task")
+    s.add_argument("run", help="run folder of `mjx-chop relocate` (e.g. runs/relocate/standard)")
+    s.add_argument("--task", type=int, default=0, help="held-out task index (default 0)")
+    s.add_argument("--out", default=None, help="GIF path (default RUN/play_taskK.gif)")
+    s.set_defaults(fn=cmd_play)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")

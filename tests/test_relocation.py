@@ -5,6 +5,7 @@ it free of the planner and the grip IK."""
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -197,3 +198,34 @@ def test_refusals(env) -> None:
         RelocateRunConfig(budget="huge").validate()
     with pytest.raises(ConfigError):
         RelocateRunConfig(style="no-such-style").validate()
+
+
+def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:
+    """A run stopped after one call and resumed ends where an uninterrupted one does; the saved
+    policy reloads (``mjx-chop play``); a folder of another config is refused."""
+    from mjx_chop.jobs.relocate import RelocateRunConfig, play, run_relocate
+
+    grip = _grip(env)
+    plans = _plans(env, grip, 2)
+
+    def fake_setup(config, progress):
+        return {"env": env, "grip": grip, "train_plans": plans, "eval_plans": plans, "timings_s": {},
+                "planned_share": 1.0, "status_counts": {"ok": 2}, "opening": {}}
+
+    tiny = (("num_envs", 4), ("unroll_length", 8), ("minibatch_size", 16), ("updates_per_epoch", 1),
+            ("epochs_per_call", 1), ("num_epochs", 2), ("stagger_starts", False))
+    cfg = RelocateRunConfig(train_tasks=2, eval_tasks=2, env=env.config, ppo_changes=tiny, curriculum_first_epochs=1,
+                            curriculum_every=1, curriculum_step=10, curriculum_longest=300)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup) == \
+        {"stopped_after_calls": 1}
+    resumed = run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup)
+    straight = run_relocate(cfg, str(b), str(b / "res"), progress=False, make_setup=fake_setup)
+    assert [r["reward_per_step"] for r in resumed["history"]] == [r["reward_per_step"] for r in straight["history"]]
+    assert [r["episode_len"] for r in straight["history"]] == [100, 110]
+    assert resumed["policy"]["reward_per_step"] == straight["policy"]["reward_per_step"]
+    assert (a / "res" / "eval.json").exists() and (a / "res" / "rollout.gif").exists()
+    played = play(str(b), str(tmp_path / "play.gif"), 1)
+    assert os.path.exists(played["gif"]) and played["distance_m"] == straight["policy"]["distance_m"][1]
+    with pytest.raises(ConfigError, match="another config"):
+        run_relocate(dataclasses.replace(cfg, seed=1), str(a), str(a / "res"), progress=False, make_setup=fake_setup)

@@ -14,6 +14,7 @@ opening, tasks: a resume reuses them), ``checkpoint.npz`` (train state after eac
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import time
@@ -25,13 +26,13 @@ import numpy as np
 
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop.control.ppo import PPOConfig, cpu_budget, make_train, paper_budget
-from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, Tasks, curriculum, draw_starts,
+from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len)
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, stack_grips
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.ik import GripIK
 from mjx_chop.grip.styles import parse_style
-from mjx_chop.io import provenance, write_json
+from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
 from mjx_chop.planner.plan import STATUS_CODE, Planner, PlannerConfig, Trajectory
@@ -61,6 +62,7 @@ class RelocateRunConfig:
     curriculum_every: int = 16
     curriculum_step: int = 100
     curriculum_longest: int = 400
+    ppo_changes: tuple[tuple[str, Any], ...] = ()  # (field, value) overrides of the budget (tests, trials)
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
@@ -84,7 +86,16 @@ class RelocateRunConfig:
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
             changes["num_epochs"] = self.num_epochs
-        return base(**changes)
+        return base(**(changes | dict(self.ppo_changes)))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RelocateRunConfig":
+        """The config a run folder's ``config.json`` holds."""
+        d = {k: v for k, v in d.items() if k != "ppo"}
+        env = dict(d.pop("env"))
+        env["object_sizes"] = tuple(env["object_sizes"])
+        d["ppo_changes"] = tuple((k, v) for k, v in d.get("ppo_changes", ()))
+        return cls(env=RelocationConfig(**env), **d)
 
     def planner_config(self) -> PlannerConfig:
         return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps)
@@ -153,6 +164,39 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
                         "direction_rad": opening.direction[0].tolist(), "phi_scale_rad": phi_scale}}
 
 
+SETUP = "setup.npz"
+_GRIP_FIELDS = [f.name for f in dataclasses.fields(RelocationGrip)]
+
+
+def save_setup(path: str, s: dict[str, Any]) -> None:
+    """The setup's arrays (grip, train and held-out plans) and its record, as one npz."""
+    arrays = {f"grip.{k}": np.asarray(getattr(s["grip"], k)) for k in _GRIP_FIELDS}
+    for part in ("train_plans", "eval_plans"):
+        arrays |= {f"{part}.{k}": v for k, v in s[part].items()}
+    meta = {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays, meta=np.asarray(json.dumps(meta)))
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
+    """What ``save_setup`` wrote, with the env rebuilt from ``config``; a corrupt file is refused."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:
+        raise ConfigError(f"{path} cannot be read ({type(exc).__name__}: {exc}); pass --overwrite to start over") from None
+    try:
+        grip = RelocationGrip(**{k: (float(arrays[f"grip.{k}"]) if k == "phi_scale" else arrays[f"grip.{k}"])
+                                 for k in _GRIP_FIELDS})
+        out = {part: {k.split(".", 1)[1]: v for k, v in arrays.items() if k.startswith(part + ".")}
+               for part in ("train_plans", "eval_plans")}
+        meta = json.loads(str(arrays["meta"]))
+    except KeyError as exc:
+        raise ConfigError(f"{path} lacks {exc}; pass --overwrite to start over") from None
+    return {"env": RelocationEnv(config.env), "grip": grip, **out, **meta}
+
+
 def evaluate(env: RelocationEnv, tasks: Tasks, policy=None) -> dict[str, Any]:
     """Success of ``policy`` (obs → action, batched; None: the open-loop plan) on every task."""
     steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
@@ -169,10 +213,12 @@ def evaluate(env: RelocationEnv, tasks: Tasks, policy=None) -> dict[str, Any]:
 
 
 def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, overwrite: bool = False,
-                 progress: bool = True, command: str = "", stop_after: int | None = None) -> dict[str, Any]:
+                 progress: bool = True, command: str = "", stop_after: int | None = None,
+                 make_setup=setup) -> dict[str, Any]:
     """The whole run (see the module docstring); returns the evaluation record. A run folder with
-    a checkpoint resumes from it (the setup is recomputed: it is deterministic); ``stop_after``:
-    stop after that many jitted calls of this session."""
+    a checkpoint resumes from it (and reuses its ``setup.npz``); ``stop_after``: stop after that
+    many jitted calls of this session; ``make_setup(config, progress)``: the setup (tests pass a
+    synthetic one)."""
     config.validate()
     origin = provenance(command, config.to_dict())
     os.makedirs(out_dir, exist_ok=True)
@@ -183,7 +229,12 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                 raise ConfigError(f"{out_dir} holds a run with another config; pass --overwrite to start over")
     write_json(config.to_dict(), cfg_path)
     t_start = time.perf_counter()
-    s = setup(config, progress)
+    setup_path = os.path.join(out_dir, SETUP)
+    if os.path.exists(setup_path) and not overwrite:
+        s = load_setup(setup_path, config)
+    else:
+        s = make_setup(config, progress)
+        save_setup(setup_path, s)
     env = s["env"]
     key = jax.random.key(config.seed)
     train_tasks = make_tasks(env, s["grip"], s["train_plans"], jax.random.fold_in(key, 1))
@@ -235,6 +286,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     def policy(obs):
         return tr.policy_mean(ts.normalizer, ts.params, obs)
 
+    save_policy(os.path.join(out_dir, POLICY), ts.normalizer, ts.params)
     trained = evaluate(env, eval_tasks, policy)
     record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
               "open_loop_success": open_loop["success_rate"], "throw_success": None,
@@ -249,6 +301,53 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                  f"relocation, {config.style}, budget {config.budget}, seed {config.seed}")
     render_task(env, trained["_qpos"][:, 0], os.path.join(results_dir, "rollout.gif"))
     return record
+
+
+POLICY = "policy.msgpack"
+
+
+def save_policy(path: str, normalizer: Any, params: Any) -> None:
+    """The policy (observation statistics and network parameters) as msgpack (never pickle)."""
+    from flax import serialization
+
+    state = {"normalizer": jax.tree.map(np.asarray, normalizer), "params": jax.tree.map(np.asarray, params)}
+    atomic_write_bytes(path, serialization.msgpack_serialize(serialization.to_state_dict(state)))
+
+
+def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
+    """Reload a finished run's policy, play held-out task ``task`` and render it (GIF)."""
+    from brax.training.acme import running_statistics, specs
+    from flax import serialization
+
+    cfg_path, policy_path = os.path.join(run_dir, "config.json"), os.path.join(run_dir, POLICY)
+    for path in (cfg_path, policy_path, os.path.join(run_dir, SETUP)):
+        if not os.path.exists(path):
+            raise ConfigError(f"{path} does not exist: {run_dir!r} is not a finished relocation run")
+    with open(cfg_path) as f:
+        config = RelocateRunConfig.from_dict(json.load(f))
+    s = load_setup(os.path.join(run_dir, SETUP), config)
+    env = s["env"]
+    tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(jax.random.key(config.seed), 2))
+    if not 0 <= task < tasks.n_tasks:
+        raise ConfigError(f"task={task} is out of range; allowed: 0 … {tasks.n_tasks - 1}")
+    tr = make_train(env, config.ppo())
+    template = {"normalizer": running_statistics.init_state(specs.Array((env.observation_size,), jnp.float32)),
+                "params": {"policy": tr.network.policy_network.init(jax.random.key(0)),
+                           "value": tr.network.value_network.init(jax.random.key(0))}}
+    with open(policy_path, "rb") as f:
+        try:
+            state = serialization.msgpack_restore(f.read())
+            normalizer = serialization.from_state_dict(template["normalizer"], state["normalizer"])
+            policy_params = serialization.from_state_dict(template["params"]["policy"], state["params"]["policy"])
+        except Exception as exc:
+            raise ConfigError(f"{policy_path} does not hold this run's policy ({type(exc).__name__}: {exc})") from None
+
+    def policy(obs):
+        return tr.network.policy_network.apply(normalizer, policy_params, obs)[0]
+
+    result = evaluate(env, tasks, policy)
+    path = render_task(env, result["_qpos"][:, task], out or os.path.join(run_dir, f"play_task{task}.gif"))
+    return {"gif": path, "success": result["success"][task], "distance_m": result["distance_m"][task]}
 
 
 def plot_history(history: list[dict], open_loop_reward: float, path: str, title: str) -> str:
