@@ -209,12 +209,12 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     plans = _plans(env, grip, 2)
 
     def fake_setup(config, progress):
-        return {"env": env, "grip": grip, "train_plans": plans, "eval_plans": plans, "timings_s": {},
+        return {"env": env, "grip": grip, "train_plans": plans, "eval_plans": plans, "throw_plans": {}, "timings_s": {},
                 "planned_share": 1.0, "status_counts": {"ok": 2}, "opening": {}}
 
     tiny = (("num_envs", 4), ("unroll_length", 8), ("minibatch_size", 16), ("updates_per_epoch", 1),
             ("epochs_per_call", 1), ("num_epochs", 2), ("stagger_starts", False))
-    cfg = RelocateRunConfig(train_tasks=2, eval_tasks=2, env=env.config, ppo_changes=tiny, curriculum_first_epochs=1,
+    cfg = RelocateRunConfig(train_tasks=2, eval_tasks=2, throw_tasks=0, env=env.config, ppo_changes=tiny, curriculum_first_epochs=1,
                             curriculum_every=1, curriculum_step=10, curriculum_longest=300)
     a, b = tmp_path / "a", tmp_path / "b"
     assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup) == \

@@ -521,11 +521,12 @@ def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: Phy
     return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos}
 
 
-def judge(env: RelocationEnv, tasks: Tasks, played: dict) -> dict[str, np.ndarray]:
+def judge(env: RelocationEnv, tasks: Tasks, played: dict, distance: float | None = None) -> dict[str, np.ndarray]:
     """The success rule (README "Relocation success"): ``settle_steps`` after its plan's end, the
     object's centre is within ``success_distance`` of the goal and rests on the table (height
     within ``rest_height_tolerance`` of its resting height, speed below ``rest_speed``). Also:
-    the final distance (m) and the mean reward per step until the plan's end."""
+    the final distance (m) and the mean reward per step until the plan's end. ``distance``
+    replaces ``success_distance`` (throws: 5 cm)."""
     c = env.config
     n_steps = np.asarray(tasks.n_steps)
     end = np.minimum(n_steps - 1 + c.settle_steps, played["object_pos"].shape[0]) - 1  # index of the judged step
@@ -534,7 +535,7 @@ def judge(env: RelocationEnv, tasks: Tasks, played: dict) -> dict[str, np.ndarra
     speed = np.asarray(played["object_speed"])[end, idx]
     dist = np.linalg.norm(pos - np.asarray(tasks.goal), axis=-1)
     resting = (np.abs(pos[:, 2] - np.asarray(tasks.rest_z)) < c.rest_height_tolerance) & (speed < c.rest_speed)
-    success = (dist < c.success_distance) & resting
+    success = (dist < (c.success_distance if distance is None else distance)) & resting
     reward = np.asarray(played["reward"])
     mask = np.arange(reward.shape[0])[:, None] < (n_steps - 1)[None]
     return {"success": success, "distance_m": dist, "resting": resting,

@@ -36,9 +36,10 @@ from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
 from mjx_chop.planner.plan import STATUS_CODE, Planner, PlannerConfig, Trajectory
-from mjx_chop.planner.tasks import TaskDistribution, generate
+from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate
 
 BUDGET_NAMES = ("cpu", "paper")
+THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
 CHECKPOINT = "checkpoint.npz"
 
 
@@ -52,6 +53,7 @@ class RelocateRunConfig:
     seed: int = 0
     train_tasks: int = 64
     eval_tasks: int = 50
+    throw_tasks: int = 10  # held-out throws (paper §7.2.2: lands within 5 cm)
     env: RelocationConfig = RelocationConfig()
     plan_speed: float = 0.1  # m/s
     plan_turn_rate: float = 0.5  # rad/s
@@ -69,6 +71,8 @@ class RelocateRunConfig:
             raise unknown("budget", self.budget, BUDGET_NAMES)
         parse_style(self.style)
         self.env.validate()
+        if self.throw_tasks < 0:
+            raise ConfigError(f"throw_tasks={self.throw_tasks} must be ≥ 0")
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
@@ -116,6 +120,22 @@ def _plans_of(batch: dict) -> dict[str, np.ndarray]:
     return out
 
 
+def grip_planner(config: RelocateRunConfig, env: RelocationEnv, grip: RelocationGrip) -> Planner:
+    """The shipped planner with the grip frame and chopsticks geometry of the settled grip."""
+    geom, frame = grasp_setup_from_poses(grip.stick_pos_palm, grip.stick_quat_palm, env.config.scene.stick_half_length,
+                                         env.config.scene.stick_radius)
+    return Planner.from_shipped(config.planner_config(), morphology=env.config.scene.morphology, grip=(geom, frame))
+
+
+def plan_throws(config: RelocateRunConfig, planner: Planner) -> dict[str, np.ndarray]:
+    """``config.throw_tasks`` throws of this object to goals beyond reach (``THROW_DISTRIBUTION``),
+    the ones that planned (seeded apart from the relocations)."""
+    dist = dataclasses.replace(THROW_DISTRIBUTION, object=(config.env.object_type, tuple(config.env.object_sizes)))
+    batch = generate(planner, int(np.ceil(1.5 * config.throw_tasks / 16) * 16), config.seed + 10_000, dist, chunk=16,
+                     throw=True)
+    return {k: v[:config.throw_tasks] for k, v in _plans_of(batch).items()}
+
+
 def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     """Grip, opening, settled relocation grip, planner and the planned train / held-out tasks
     (host side, numpy). ``setup["timings_s"]`` records each step's wall time."""
@@ -144,9 +164,7 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     grip = make_relocation_grip(env, style, q_hand, points, opening.dq_dphi[0], opening.direction[0], phi_scale)
     times["relocation_settle"] = time.perf_counter() - t
     t = time.perf_counter()
-    geom, frame = grasp_setup_from_poses(grip.stick_pos_palm, grip.stick_quat_palm, env.config.scene.stick_half_length,
-                                         env.config.scene.stick_radius)
-    planner = Planner.from_shipped(config.planner_config(), morphology=env.config.scene.morphology, grip=(geom, frame))
+    planner = grip_planner(config, env, grip)
     dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
     n = config.train_tasks + config.eval_tasks
     # 1.25 × the tasks wanted (some queries do not plan), in chunks of 32
@@ -156,9 +174,12 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned "
                           f"({batch['status_counts']}); ask for fewer tasks")
     times["planning"] = time.perf_counter() - t
+    t = time.perf_counter()
+    throws = plan_throws(config, planner)
+    times["throw_planning"] = time.perf_counter() - t
     train = {k: v[:config.train_tasks] for k, v in plans.items()}
     held_out = {k: v[config.train_tasks:n] for k, v in plans.items()}
-    return {"env": env, "grip": grip, "train_plans": train, "eval_plans": held_out, "timings_s": times,
+    return {"env": env, "grip": grip, "train_plans": train, "eval_plans": held_out, "throw_plans": throws, "timings_s": times,
             "planned_share": batch["planned_share"], "status_counts": batch["status_counts"],
             "opening": {"stick_score": float(opening.stick_score[0]), "zero_stick_score": float(opening.zero_stick_score[0]),
                         "direction_rad": opening.direction[0].tolist(), "phi_scale_rad": phi_scale}}
@@ -171,8 +192,8 @@ _GRIP_FIELDS = [f.name for f in dataclasses.fields(RelocationGrip)]
 def save_setup(path: str, s: dict[str, Any]) -> None:
     """The setup's arrays (grip, train and held-out plans) and its record, as one npz."""
     arrays = {f"grip.{k}": np.asarray(getattr(s["grip"], k)) for k in _GRIP_FIELDS}
-    for part in ("train_plans", "eval_plans"):
-        arrays |= {f"{part}.{k}": v for k, v in s[part].items()}
+    for part in ("train_plans", "eval_plans", "throw_plans"):
+        arrays |= {f"{part}.{k}": v for k, v in s.get(part, {}).items()}
     meta = {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")}
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays, meta=np.asarray(json.dumps(meta)))
@@ -190,18 +211,19 @@ def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
         grip = RelocationGrip(**{k: (float(arrays[f"grip.{k}"]) if k == "phi_scale" else arrays[f"grip.{k}"])
                                  for k in _GRIP_FIELDS})
         out = {part: {k.split(".", 1)[1]: v for k, v in arrays.items() if k.startswith(part + ".")}
-               for part in ("train_plans", "eval_plans")}
+               for part in ("train_plans", "eval_plans", "throw_plans")}
         meta = json.loads(str(arrays["meta"]))
     except KeyError as exc:
         raise ConfigError(f"{path} lacks {exc}; pass --overwrite to start over") from None
     return {"env": RelocationEnv(config.env), "grip": grip, **out, **meta}
 
 
-def evaluate(env: RelocationEnv, tasks: Tasks, policy=None) -> dict[str, Any]:
-    """Success of ``policy`` (obs → action, batched; None: the open-loop plan) on every task."""
+def evaluate(env: RelocationEnv, tasks: Tasks, policy=None, distance: float | None = None) -> dict[str, Any]:
+    """Success of ``policy`` (obs → action, batched; None: the open-loop plan) on every task
+    (``distance``: the success radius, default the env's)."""
     steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
     played = jax.jit(lambda tk: play_tasks(env, tk, policy, steps))(tasks)
-    verdict = judge(env, tasks, played)
+    verdict = judge(env, tasks, played, distance)
     done = np.asarray(played["done"]) > 0
     first_done = np.where(done.any(axis=0), np.argmax(done, axis=0), -1)
     return {"success": verdict["success"].astype(bool).tolist(), "success_rate": float(np.mean(verdict["success"])),
@@ -241,6 +263,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     eval_tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(key, 2))
     t = time.perf_counter()
     open_loop = evaluate(env, eval_tasks)
+    open_loop_s = time.perf_counter() - t
     if progress:
         print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {open_loop['success_rate']:.2f}, "
               f"reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
@@ -287,13 +310,28 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         return tr.policy_mean(ts.normalizer, ts.params, obs)
 
     save_policy(os.path.join(out_dir, POLICY), ts.normalizer, ts.params)
+    t_eval = time.perf_counter()
     trained = evaluate(env, eval_tasks, policy)
+    if not len(s["throw_plans"].get("n_steps", ())) and config.throw_tasks:  # a setup from before throws existed
+        s["throw_plans"] = plan_throws(config, grip_planner(config, env, s["grip"]))
+        save_setup(setup_path, s)
+    throws: dict[str, Any] = {}
+    if len(s["throw_plans"].get("n_steps", ())):
+        throw_tasks = make_tasks(env, s["grip"], s["throw_plans"], jax.random.fold_in(key, 4))
+        throws = {"policy": evaluate(env, throw_tasks, policy, THROW_SUCCESS_DISTANCE),
+                  "open_loop": evaluate(env, throw_tasks, None, THROW_SUCCESS_DISTANCE)}
     record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
-              "open_loop_success": open_loop["success_rate"], "throw_success": None,
+              "open_loop_success": open_loop["success_rate"],
+              "throw_success": throws["policy"]["success_rate"] if throws else None,
+              "throw_open_loop_success": throws["open_loop"]["success_rate"] if throws else None,
+              "throw_tasks": len(throws["policy"]["success"]) if throws else 0,
+              "throws": {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in throws.items()},
               "policy": {k: v for k, v in trained.items() if not k.startswith("_")},
               "open_loop": {k: v for k, v in open_loop.items() if not k.startswith("_")},
               "samples_per_s": history[-1]["env_steps"] / train_s if history else 0.0, "train_wall_s": train_s,
-              "total_wall_s": time.perf_counter() - t_start, "setup": {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")},
+              # setup + open-loop evaluation + training (summed over sessions) + final evaluation
+              "total_wall_s": sum(s["timings_s"].values()) + open_loop_s + train_s + time.perf_counter() - t_eval,
+              "session_wall_s": time.perf_counter() - t_start, "setup": {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")},
               "history": history, "provenance": origin}
     os.makedirs(results_dir, exist_ok=True)
     write_json(record, os.path.join(results_dir, "eval.json"))

@@ -11,6 +11,7 @@ references (arm q, both sticks' poses, φ, object pose and velocity, phase, tip 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import time
 from typing import Any
@@ -63,6 +64,11 @@ class TaskDistribution:
             raise ConfigError(f"yaw_range={self.yaw_range} must be ordered and min_move={self.min_move} ≥ 0")
 
 
+# Throws (paper §7.2.2): goals beyond the arm's reach, behind and to the left of the shoulder's
+# side of the table (the planner's throw test lands at (−0.2, 0.3)).
+THROW_DISTRIBUTION = TaskDistribution(target_region=((-0.3, -0.1), (0.2, 0.4)))
+
+
 def _uniform(key: jax.Array, n: int, region) -> jax.Array:
     lo = jnp.array([region[0][0], region[1][0]], jnp.float32)
     hi = jnp.array([region[0][1], region[1][1]], jnp.float32)
@@ -92,12 +98,15 @@ def sample_queries(key: jax.Array, n: int, start: tuple[jax.Array, jax.Array, ja
                      obstacles=Obstacles(jnp.zeros(n), jnp.zeros((n, 0, 3)), jnp.zeros((n, 0))))
 
 
-def plan_batch(planner: Planner):
-    """The planner vmapped over (queries, keys), jitted once per planner: (params, queries (B),
-    keys (B)) → PlanResult (B). Every batch of the same size reuses its compile."""
+def plan_batch(planner: Planner, throw: bool = False):
+    """The planner vmapped over (queries, keys), jitted once per planner and ``throw``: (params,
+    queries (B), keys (B)) → PlanResult (B). Every batch of the same size reuses its compile."""
     if not hasattr(planner, "_plan_batch"):
-        planner._plan_batch = jax.jit(jax.vmap(planner._plan_impl, in_axes=(None, 0, 0)))
-    return planner._plan_batch
+        planner._plan_batch = {}
+    if throw not in planner._plan_batch:
+        planner._plan_batch[throw] = jax.jit(jax.vmap(functools.partial(planner._plan_impl, throw=throw),
+                                                      in_axes=(None, 0, 0)))
+    return planner._plan_batch[throw]
 
 
 def _take(tree: Any, idx: np.ndarray) -> Any:
@@ -105,7 +114,7 @@ def _take(tree: Any, idx: np.ndarray) -> Any:
 
 
 def generate(planner: Planner, n: int, seed: int = 0, dist: TaskDistribution = TaskDistribution(),
-             chunk: int = 64, progress: bool = False) -> dict[str, Any]:
+             chunk: int = 64, progress: bool = False, throw: bool = False) -> dict[str, Any]:
     """Plan ``n`` queries from ``dist`` in chunks of ``chunk`` (the last one padded, so every call
     has the same shape). Returns the queries and results (numpy, leading n), the status counts,
     the planned share and the planning rate after the first (compiling) chunk."""
@@ -115,7 +124,7 @@ def generate(planner: Planner, n: int, seed: int = 0, dist: TaskDistribution = T
     key = jax.random.key(seed)
     queries = sample_queries(jax.random.fold_in(key, 0), n, start_state(planner), dist)
     keys = jax.random.split(jax.random.fold_in(key, 1), n)
-    fn = plan_batch(planner)
+    fn = plan_batch(planner, throw)
     results, times = [], []
     for lo in range(0, n, chunk):
         idx = np.minimum(np.arange(lo, lo + chunk), n - 1)
