@@ -202,10 +202,7 @@ class RelocationEnv(HandTaskEnv):
     """Host-side structure of the relocation task."""
 
     def __init__(self, config: RelocationConfig = RelocationConfig()):
-        config.validate()
-        self.config = config
-        super().__init__(config.scene, config.impl, config.nthread, config.max_qvel, config.action_scale,
-                         config.action_limit, config.action_filter)
+        super().__init__(config)
         m = self.mj_model
         obj = self.info.object_names[0]
         self.object_qadr = int(m.jnt_qposadr[m.joint(f"{obj}_free").id])

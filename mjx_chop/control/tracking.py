@@ -150,9 +150,14 @@ class HandTaskEnv:
     contact distances. ``TrackingEnv`` (grip maneuvers) and ``control.relocation.RelocationEnv``
     (object relocation) are built on it; both step through ``ChopsticksEnv.guarded_step``."""
 
-    def __init__(self, scene: SceneConfig, impl: str | None, nthread: int | None, max_qvel: float,
-                 action_scale: float, action_limit: float, action_filter: float):
-        self.base = ChopsticksEnv(EnvConfig(scene=scene, impl=impl, nthread=nthread, max_qvel=max_qvel))
+    def __init__(self, config):
+        """``config``: the task's config (validated here), with ``scene``, ``impl``, ``nthread``,
+        ``max_qvel`` and the action's ``action_scale``, ``action_limit``, ``action_filter``."""
+        config.validate()
+        self.config = config
+        scene = config.scene
+        self.base = ChopsticksEnv(EnvConfig(scene=scene, impl=config.impl, nthread=config.nthread,
+                                            max_qvel=config.max_qvel))
         self.mj_model, self.info = self.base.mj_model, self.base.scene_info
         self.impl = self.base.impl
         self.layout = default_stick_layout(self.info)
@@ -167,7 +172,7 @@ class HandTaskEnv:
         arm = set(m.joint(j).id for j in self.info.arm_joints)
         self.arm_actuators = np.asarray([a for a in range(m.nu) if int(m.actuator_trnid[a, 0]) in arm], np.int32)
         self._scene = scene
-        self._action = (action_scale, action_limit, action_filter)
+        self._action = (config.action_scale, config.action_limit, config.action_filter)
 
     def spec_with_key(self):
         """The scene's MjSpec (with keyframe), built once (for the native settling of grips)."""
@@ -221,10 +226,7 @@ class TrackingEnv(HandTaskEnv):
     """Host-side structure of the tracking task (model, indices, maneuver arm poses)."""
 
     def __init__(self, config: TrackingConfig = TrackingConfig()):
-        config.validate()
-        self.config = config
-        super().__init__(config.scene, config.impl, config.nthread, config.max_qvel, config.action_scale,
-                         config.action_limit, config.action_filter)
+        super().__init__(config)
         # Static arm pose of each maneuver (M, 7) rad; references are per grip (``Grip``), sampled
         # for the episode plus the look-ahead.
         self.arm_q = jnp.asarray(np.stack([m.arm_pose() for m in config.maneuvers]), jnp.float32)

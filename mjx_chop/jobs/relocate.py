@@ -247,8 +247,13 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     cfg_path = os.path.join(out_dir, "config.json")
     if os.path.exists(cfg_path) and not overwrite:
         with open(cfg_path) as f:
-            if json.load(f) != json.loads(json.dumps(config.to_dict())):
-                raise ConfigError(f"{out_dir} holds a run with another config; pass --overwrite to start over")
+            stored = json.load(f)
+        try:  # fields added since the run began take their defaults
+            same = json.loads(json.dumps(RelocateRunConfig.from_dict(stored).to_dict())) == json.loads(json.dumps(config.to_dict()))
+        except (TypeError, KeyError):
+            same = False
+        if not same:
+            raise ConfigError(f"{out_dir} holds a run with another config; pass --overwrite to start over")
     write_json(config.to_dict(), cfg_path)
     t_start = time.perf_counter()
     setup_path = os.path.join(out_dir, SETUP)
