@@ -134,6 +134,7 @@ def test_bad_x_and_style_are_refused(ik) -> None:
 
 
 HOLD_SECONDS = 2.0
+SEARCH_SEEDS = 3
 
 
 def test_ik_poses_hold_the_sticks(ik, all_styles) -> None:
@@ -153,8 +154,15 @@ def test_ik_poses_hold_the_sticks(ik, all_styles) -> None:
     # The styles that drop a stick at default x hold with a reached IK pose close by.
     from mjx_chop.grip.pose import hold_search
 
+    # (whether a pose holds flips with sub-millimetre changes, and so with the CPU's float
+    # rounding: on an AMD EPYC the first 17 candidates of (1,1,1,1,2) held none, 3 reached; the
+    # search may draw up to SEARCH_SEEDS sets of nearby candidates, same compile)
     for s in styles:
         if str(s) not in held:
-            found = hold_search(ik, spec, m, s, n_candidates=len(styles), seconds=HOLD_SECONDS, bound=HOLD_BOUND)
+            for seed in range(SEARCH_SEEDS):
+                found = hold_search(ik, spec, m, s, n_candidates=len(styles), seconds=HOLD_SECONDS,
+                                    bound=HOLD_BOUND, seed=seed)
+                if found["held"]:
+                    break
             assert found["held"], (str(s), found["drift_m"], found["tried"])
             assert found["residual_m"] < RESIDUAL_MAX

@@ -14,6 +14,7 @@ opening, tasks: a resume reuses them), ``checkpoint.npz`` (train state after eac
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import json
 import os
@@ -218,11 +219,30 @@ def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
     return {"env": RelocationEnv(config.env), "grip": grip, **out, **meta}
 
 
-def evaluate(env: RelocationEnv, tasks: Tasks, policy=None, distance: float | None = None) -> dict[str, Any]:
-    """Success of ``policy`` (obs → action, batched; None: the open-loop plan) on every task
-    (``distance``: the success radius, default the env's)."""
+@functools.lru_cache(maxsize=16)
+def _player(env: RelocationEnv, steps: int, policy_apply):
+    """(cached: the runs of one process share the compile) jit: (tasks, policy state) → played."""
+    def played(tasks, state):
+        policy = None if policy_apply is None else (lambda obs: policy_apply(state[0], state[1], obs))
+        return play_tasks(env, tasks, policy, steps)
+
+    return jax.jit(played)
+
+
+@functools.lru_cache(maxsize=4)
+def _program(env: RelocationEnv, ppo: PPOConfig):
+    """(cached per env and PPO config) the trainer and its jitted init, epochs and batched reset."""
+    tr = make_train(env, ppo)
+    return tr, jax.jit(tr.init), jax.jit(tr.run_epochs), jax.jit(jax.vmap(env.reset, in_axes=(0, None, 0, None)))
+
+
+def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = None,
+             distance: float | None = None) -> dict[str, Any]:
+    """Success on every task of ``policy_apply(normalizer, params, obs)`` with ``state`` =
+    (normalizer, params), or of the open-loop plan (None); ``distance``: the success radius,
+    default the env's."""
     steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
-    played = jax.jit(lambda tk: play_tasks(env, tk, policy, steps))(tasks)
+    played = _player(env, steps, policy_apply)(tasks, state)
     verdict = judge(env, tasks, played, distance)
     done = np.asarray(played["done"]) > 0
     first_done = np.where(done.any(axis=0), np.argmax(done, axis=0), -1)
@@ -273,9 +293,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {open_loop['success_rate']:.2f}, "
               f"reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
     ppo = config.ppo()
-    tr = make_train(env, ppo)
-    init, run_epochs = jax.jit(tr.init), jax.jit(tr.run_epochs)
-    reset_all = jax.jit(jax.vmap(env.reset, in_axes=(0, None, 0, None)))
+    tr, init, run_epochs, reset_all = _program(env, ppo)
     ts = init(jax.random.fold_in(key, 3), train_tasks)
     history: list[dict] = []
     ckpt = os.path.join(out_dir, CHECKPOINT)
@@ -311,20 +329,18 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                   f"reward/step {row['reward_per_step']:.4f}  lost/step {row['lost_per_step']:.4f}  ETA {eta:.0f} s", flush=True)
     train_s = time.perf_counter() - t_train
 
-    def policy(obs):
-        return tr.policy_mean(ts.normalizer, ts.params, obs)
-
     save_policy(os.path.join(out_dir, POLICY), ts.normalizer, ts.params)
     t_eval = time.perf_counter()
-    trained = evaluate(env, eval_tasks, policy)
+    state = (ts.normalizer, ts.params)
+    trained = evaluate(env, eval_tasks, tr.policy_mean, state)
     if not len(s["throw_plans"].get("n_steps", ())) and config.throw_tasks:  # a setup from before throws existed
         s["throw_plans"] = plan_throws(config, grip_planner(config, env, s["grip"]))
         save_setup(setup_path, s)
     throws: dict[str, Any] = {}
     if len(s["throw_plans"].get("n_steps", ())):
         throw_tasks = make_tasks(env, s["grip"], s["throw_plans"], jax.random.fold_in(key, 4))
-        throws = {"policy": evaluate(env, throw_tasks, policy, THROW_SUCCESS_DISTANCE),
-                  "open_loop": evaluate(env, throw_tasks, None, THROW_SUCCESS_DISTANCE)}
+        throws = {"policy": evaluate(env, throw_tasks, tr.policy_mean, state, THROW_SUCCESS_DISTANCE),
+                  "open_loop": evaluate(env, throw_tasks, None, None, THROW_SUCCESS_DISTANCE)}
     record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
               "open_loop_success": open_loop["success_rate"],
               "throw_success": throws["policy"]["success_rate"] if throws else None,
@@ -373,7 +389,7 @@ def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
     tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(jax.random.key(config.seed), 2))
     if not 0 <= task < tasks.n_tasks:
         raise ConfigError(f"task={task} is out of range; allowed: 0 … {tasks.n_tasks - 1}")
-    tr = make_train(env, config.ppo())
+    tr = _program(env, config.ppo())[0]
     template = {"normalizer": running_statistics.init_state(specs.Array((env.observation_size,), jnp.float32)),
                 "params": {"policy": tr.network.policy_network.init(jax.random.key(0)),
                            "value": tr.network.value_network.init(jax.random.key(0))}}
@@ -385,12 +401,23 @@ def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
         except Exception as exc:
             raise ConfigError(f"{policy_path} does not hold this run's policy ({type(exc).__name__}: {exc})") from None
 
-    def policy(obs):
-        return tr.network.policy_network.apply(normalizer, policy_params, obs)[0]
-
-    result = evaluate(env, tasks, policy)
+    result = evaluate(env, tasks, _apply_policy(tr), (normalizer, policy_params))
     path = render_task(env, result["_qpos"][:, task], out or os.path.join(run_dir, f"play_task{task}.gif"))
     return {"gif": path, "success": result["success"][task], "distance_m": result["distance_m"][task]}
+
+
+_APPLY: dict[int, tuple[Any, Any]] = {}
+
+
+def _apply_policy(tr):
+    """policy mean from (normalizer, policy parameters) — what ``play`` reloads (no value net);
+    one function per trainer, so its evaluations share a compile."""
+    if id(tr) not in _APPLY:
+        def apply(normalizer, policy_params, obs):
+            return tr.network.policy_network.apply(normalizer, policy_params, obs)[0]
+
+        _APPLY[id(tr)] = (tr, apply)  # the trainer is kept: its id stays its own
+    return _APPLY[id(tr)][1]
 
 
 def plot_history(history: list[dict], open_loop_reward: float, path: str, title: str) -> str:
