@@ -215,11 +215,9 @@ class RelocationEnv(HandTaskEnv):
         self.n_maneuvers = config.n_starts  # the trainer's name for "start states to reset to"
         self.shape = make_shape(config.object_type, tuple(config.object_sizes))
         self.rest_z = float(rest_height(self.shape))
-        c = config.scene
         kp = np.asarray(m.actuator_gainprm[self.arm_actuators, 0])
         kv = -np.asarray(m.actuator_biasprm[self.arm_actuators, 2])
         self.arm_lag_s = kv / kp  # (7,) s: a damped position servo's lag behind a ramp
-        self._half = float(c.stick_half_length)
 
     # ------------------------------------------------------------------ world-frame reads
     def stick_world(self, p) -> tuple[jax.Array, jax.Array]:

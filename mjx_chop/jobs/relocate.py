@@ -36,8 +36,8 @@ from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
-from mjx_chop.planner.plan import STATUS_CODE, Planner, PlannerConfig, Trajectory
-from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate
+from mjx_chop.planner.plan import Planner, PlannerConfig
+from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays
 
 BUDGET_NAMES = ("cpu", "paper")
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
@@ -111,16 +111,6 @@ class RelocateRunConfig:
         return d
 
 
-def _plans_of(batch: dict) -> dict[str, np.ndarray]:
-    res, q = batch["results"], batch["queries"]
-    ok = np.flatnonzero(np.asarray(res.status) == STATUS_CODE["ok"])
-    out = {f: np.asarray(getattr(res.trajectory, f))[ok] for f in Trajectory._fields}
-    out["object_kind"] = np.asarray(q.shape.kind)[ok]
-    out["object_sizes"] = np.asarray(q.shape.sizes)[ok]
-    out["target_pos"] = np.asarray(q.target_pos)[ok]
-    return out
-
-
 def grip_planner(config: RelocateRunConfig, env: RelocationEnv, grip: RelocationGrip) -> Planner:
     """The shipped planner with the grip frame and chopsticks geometry of the settled grip."""
     geom, frame = grasp_setup_from_poses(grip.stick_pos_palm, grip.stick_quat_palm, env.config.scene.stick_half_length,
@@ -134,7 +124,7 @@ def plan_throws(config: RelocateRunConfig, planner: Planner) -> dict[str, np.nda
     dist = dataclasses.replace(THROW_DISTRIBUTION, object=(config.env.object_type, tuple(config.env.object_sizes)))
     batch = generate(planner, int(np.ceil(1.5 * config.throw_tasks / 16) * 16), config.seed + 10_000, dist, chunk=16,
                      throw=True)
-    return {k: v[:config.throw_tasks] for k, v in _plans_of(batch).items()}
+    return {k: v[:config.throw_tasks] for k, v in ok_plan_arrays(batch).items()}
 
 
 def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
@@ -170,7 +160,7 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     n = config.train_tasks + config.eval_tasks
     # 1.25 × the tasks wanted (some queries do not plan), in chunks of 32
     batch = generate(planner, int(np.ceil(1.25 * n / 32) * 32), config.seed, dist, chunk=32)
-    plans = _plans_of(batch)
+    plans = ok_plan_arrays(batch)
     if len(plans["n_steps"]) < n:
         raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned "
                           f"({batch['status_counts']}); ask for fewer tasks")

@@ -144,6 +144,19 @@ def generate(planner: Planner, n: int, seed: int = 0, dist: TaskDistribution = T
             "first_call_s": times[0], "compiles": int(fn._cache_size()), "chunk": chunk, "dt_s": planner.config.dt}
 
 
+def ok_plan_arrays(batch: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The ok plans of ``generate``: every Trajectory field stacked (N, L, ...) and the object
+    kind, sizes and target of each (what tasks.npz holds)."""
+    res: PlanResult = batch["results"]
+    q: PlanQuery = batch["queries"]
+    ok = np.flatnonzero(np.asarray(res.status) == STATUS_CODE["ok"])
+    arrays = {f: np.asarray(getattr(res.trajectory, f))[ok] for f in Trajectory._fields}
+    arrays["object_kind"] = np.asarray(q.shape.kind)[ok]
+    arrays["object_sizes"] = np.asarray(q.shape.sizes)[ok]
+    arrays["target_pos"] = np.asarray(q.target_pos)[ok]
+    return arrays
+
+
 def save_tasks(out_dir: str, batch: dict[str, Any], dist: TaskDistribution, seed: int, command: str = "") -> tuple[str, str]:
     """The ok plans of ``generate`` as ``tasks.npz`` (Trajectory fields stacked (N, L, ...)) and
     ``tasks.json`` (one entry per task: object, start, goal, steps, phase durations; the counts,
@@ -154,10 +167,7 @@ def save_tasks(out_dir: str, batch: dict[str, Any], dist: TaskDistribution, seed
     if not len(ok):
         raise ConfigError("no query planned; nothing to save")
     os.makedirs(out_dir, exist_ok=True)
-    arrays = {f: np.asarray(getattr(res.trajectory, f))[ok] for f in Trajectory._fields}
-    arrays["object_kind"] = np.asarray(q.shape.kind)[ok]
-    arrays["object_sizes"] = np.asarray(q.shape.sizes)[ok]
-    arrays["target_pos"] = np.asarray(q.target_pos)[ok]
+    arrays = ok_plan_arrays(batch)
     npz = os.path.join(out_dir, "tasks.npz")
     tmp = npz + ".tmp.npz"
     np.savez_compressed(tmp, **arrays)
