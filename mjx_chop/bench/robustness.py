@@ -38,6 +38,7 @@ class Setting:
     hand_kv_scale: float = 1.0
     hand_kp_scale: float = 1.0
     action_filter: float = 1.0
+    integrator: str = "implicitfast"
 
 
 SETTINGS = (
@@ -48,6 +49,11 @@ SETTINGS = (
     Setting("noslip 10 + filter 0.3", noslip_iterations=10, action_filter=0.3),
     Setting("noslip 10 + filter 0.1", noslip_iterations=10, action_filter=0.1),
     Setting("noslip 10 + filter 0.1 + hand kv x5", noslip_iterations=10, hand_kv_scale=5.0, action_filter=0.1),
+    Setting("discrete", integrator="discrete"),
+    Setting("noslip 10 + discrete", noslip_iterations=10, integrator="discrete"),
+    Setting("noslip 10 + filter 0.1 + discrete", noslip_iterations=10, action_filter=0.1, integrator="discrete"),
+    Setting("noslip 10 + filter 0.1 + hand kv x5 + discrete", noslip_iterations=10, hand_kv_scale=5.0, action_filter=0.1,
+            integrator="discrete"),
 )
 SIGMAS = (0.0, 0.005, 0.01, 0.02, 0.05)
 
@@ -55,7 +61,7 @@ SIGMAS = (0.0, 0.005, 0.01, 0.02, 0.05)
 def _config(s: Setting) -> TrackingConfig:
     """The tracking task with this setting's scene (the grip settles in that physics too)."""
     scene = dataclasses.replace(maneuver_scene(s.noslip_iterations), hand_kv=SceneConfig.hand_kv * s.hand_kv_scale,
-                                hand_kp=SceneConfig.hand_kp * s.hand_kp_scale)
+                                hand_kp=SceneConfig.hand_kp * s.hand_kp_scale, integrator=s.integrator)
     return TrackingConfig(impl="c", scene=scene, action_filter=s.action_filter)
 
 
@@ -109,7 +115,7 @@ def run(num_envs: int = 64, seconds: float = 1.0, settings: tuple[Setting, ...] 
             row = {"setting": s.name, "sigma_rad": sigma, "kept_share": float(kept.mean()),
                    "not_lost_share": float(alive.mean()),
                    "target_std_rad": sigma * float(np.sqrt(s.action_filter / (2.0 - s.action_filter))), "noslip_iterations": s.noslip_iterations,
-                   "hand_kv_scale": s.hand_kv_scale, "hand_kp_scale": s.hand_kp_scale, "action_filter": s.action_filter, "num_envs": num_envs,
+                   "hand_kv_scale": s.hand_kv_scale, "hand_kp_scale": s.hand_kp_scale, "action_filter": s.action_filter, "integrator": s.integrator, "num_envs": num_envs,
                    "seconds": seconds, "wall_s": wall}
             rows.append(row)
             print(f"{s.name:32s} σ {sigma:.3f} rad: kept {100 * row['kept_share']:5.1f} %  "

@@ -21,6 +21,7 @@ OBJECT_SIZE_RANGES: dict[str, tuple[tuple[float, float], ...]] = {
 SOLVERS = ("newton", "cg")
 CONES = ("elliptic", "pyramidal")
 CONTACT_SETS = ("all", "tips")
+INTEGRATORS = ("implicitfast", "discrete", "euler")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +61,11 @@ class SceneConfig:
     # --- timing: control at 100 Hz, physics sub-steps of sim_dt
     ctrl_dt: float = 0.01  # s
     sim_dt: float = 0.0025  # s; 4 sub-steps per control step
+    # "implicitfast" integrates the servos' damping kv implicitly but solves the contacts in the
+    # plain mass matrix, so a damped arm moving with a held grip pushes the sticks through the
+    # fingers (6 mm in 1 s at 0.1 m/s with the arm's kv 200). "discrete" (MuJoCo ≥ 4.0, native
+    # only) solves the contacts in the same damped metric (1.3 mm; notes of issue 12).
+    integrator: str = "implicitfast"
     # --- solver
     solver: str = "newton"
     iterations: int = 4
@@ -107,6 +113,8 @@ class SceneConfig:
             raise unknown("solver", self.solver, SOLVERS)
         if self.cone not in CONES:
             raise unknown("cone", self.cone, CONES)
+        if self.integrator not in INTEGRATORS:
+            raise unknown("integrator", self.integrator, INTEGRATORS)
         if self.contact_set not in CONTACT_SETS:
             raise unknown("contact set", self.contact_set, CONTACT_SETS)
         if not 0 < self.sim_dt <= self.ctrl_dt:

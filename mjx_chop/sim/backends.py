@@ -98,6 +98,9 @@ class MjxBackend(Backend):
         if impl == "jax" and model.opt.noslip_iterations > 0:
             raise ConfigError(f"noslip_iterations={model.opt.noslip_iterations} cannot be honoured by impl 'jax' "
                               "(MJX-JAX has no noslip solver); allowed there: 0 — use impl 'c' for noslip")
+        if model.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE:
+            raise ConfigError(f"integrator 'discrete' cannot be honoured by impl {impl!r} (MJX has no discrete "
+                              "integrator); allowed there: implicitfast, euler — use impl 'c' for discrete")
         self.mjx_model = mjx.put_model(model, impl=impl)
 
     def _model(self, params: PhysicsParams | None):
