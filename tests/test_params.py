@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -98,6 +99,15 @@ def test_noslip_refused_on_jax_and_honoured_on_native() -> None:
     with pytest.raises(ConfigError, match="noslip_iterations=5 cannot be honoured by impl 'jax'"):
         make_params(env.mj_model, "jax", noslip_iterations=5)
     make_params(env.mj_model, "c", noslip_iterations=5)  # allowed natively
+
+
+def test_discrete_integrator_refused_on_mjx_and_built_natively() -> None:
+    """MJX accepts a model with the discrete integrator and would step it as something else."""
+    env = ChopsticksEnv(EnvConfig(scene=reduced_config(integrator="discrete"), impl="c"))
+    assert env.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE
+    assert ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="c")).mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    with pytest.raises(ConfigError, match="integrator 'discrete' cannot be honoured by impl 'jax'"):
+        ChopsticksEnv(EnvConfig(scene=reduced_config(integrator="discrete"), impl="jax"))
 
 
 @pytest.mark.parametrize("change, message", [

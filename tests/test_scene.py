@@ -91,6 +91,7 @@ def test_mjcf_export_loads_alone(tmp_path) -> None:
         (SceneConfig(stick_radius=-0.004), "stick_radius=-0.004"),
         (SceneConfig(sim_dt=0.003), "not a whole multiple"),
         (SceneConfig(solver="pgs"), "unknown solver 'pgs'"),
+        (SceneConfig(integrator="rk4"), "unknown integrator 'rk4'; allowed: implicitfast, discrete, euler"),
     ],
 )
 def test_bad_scene_input(cfg: SceneConfig, message: str) -> None:

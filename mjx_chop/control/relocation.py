@@ -67,6 +67,11 @@ class RelocationConfig:
     object_type: str = "box"
     object_sizes: tuple[float, ...] = (0.015, 0.015, 0.015)  # m, as in the shape table (full lengths)
     noslip_iterations: int = 10  # MJX-JAX has none: pass 0 with impl 'jax'
+    # The arm's damped servos and the held grip: with "implicitfast" the sticks crept 6 mm through
+    # the fingers in the first second of a planned approach and 7 of 8 open-loop tasks lost a stick
+    # by step 200; "discrete" solves the contacts in the servos' damped metric: 1.3 mm, 1 of 8
+    # (notes of issue 12). MJX has no "discrete": pass "implicitfast" with impl 'jax'.
+    integrator: str = "discrete"
     impl: str | None = None
     nthread: int | None = None
     episode_steps: int = 100  # the curriculum's first length (paper: 100 control steps)
@@ -100,7 +105,7 @@ class RelocationConfig:
     def scene(self) -> SceneConfig:
         return SceneConfig(table=True, objects=(ObjectSpec(self.object_type, tuple(self.object_sizes), PARK_XY),),
                            contact_set="tips", noslip_iterations=self.noslip_iterations, hand_kp=self.hand_kp,
-                           hand_kv=self.hand_kv)
+                           hand_kv=self.hand_kv, integrator=self.integrator)
 
     def validate(self) -> None:
         self.scene.validate()

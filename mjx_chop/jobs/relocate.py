@@ -37,6 +37,7 @@ from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
 from mjx_chop.planner.plan import Planner, PlannerConfig
+from mjx_chop.planner.retime import retime
 from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays
 
 BUDGET_NAMES = ("cpu", "paper")
@@ -59,6 +60,14 @@ class RelocateRunConfig:
     plan_speed: float = 0.1  # m/s
     plan_turn_rate: float = 0.5  # rad/s
     plan_max_steps: int = 1200  # 12 s
+    # The opening search's first spread (rad per joint): with the stiff hand (kp 18, 24 mm) the
+    # default 0.08 found nothing better than v = 0 (no opening); 0.02 found |v| 0.14 rad
+    # (stick score 0.467 → 0.476; notes of issue 12).
+    opening_init_std: float = 0.02
+    # Re-time the plans so no arm joint outside the throw moves faster than this (rad/s): where a
+    # wrist joint meets its range the planned joints jumped to 2–9 rad/s and the jolt dropped the
+    # sticks in 18 of 50 open-loop tasks (notes of issue 12); None keeps the planner's clock.
+    max_joint_speed: float | None = 1.0
     num_epochs: int | None = None  # None: the budget's
     # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest
     curriculum_first_epochs: int = 40
@@ -77,6 +86,10 @@ class RelocateRunConfig:
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if self.max_joint_speed is not None and not self.max_joint_speed > 0:
+            raise ConfigError(f"max_joint_speed={self.max_joint_speed} must be > 0 (rad/s) or None")
+        if not self.opening_init_std > 0:
+            raise ConfigError(f"opening_init_std={self.opening_init_std} must be > 0 (rad)")
         if not (self.plan_speed > 0 and self.plan_turn_rate > 0):
             raise ConfigError(f"plan_speed={self.plan_speed} and plan_turn_rate={self.plan_turn_rate} must be > 0")
 
@@ -124,7 +137,15 @@ def plan_throws(config: RelocateRunConfig, planner: Planner) -> dict[str, np.nda
     dist = dataclasses.replace(THROW_DISTRIBUTION, object=(config.env.object_type, tuple(config.env.object_sizes)))
     batch = generate(planner, int(np.ceil(1.5 * config.throw_tasks / 16) * 16), config.seed + 10_000, dist, chunk=16,
                      throw=True)
-    return {k: v[:config.throw_tasks] for k, v in ok_plan_arrays(batch).items()}
+    return {k: v[:config.throw_tasks] for k, v in timed(config, ok_plan_arrays(batch)).items()}
+
+
+def timed(config: RelocateRunConfig, plans: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The plans re-timed to ``config.max_joint_speed`` (``planner.retime``), the ones that fit."""
+    if config.max_joint_speed is None:
+        return plans
+    out, fits = retime(plans, config.env.scene.ctrl_dt, config.max_joint_speed, max_steps=config.plan_max_steps)
+    return {k: v[fits] for k, v in out.items()}
 
 
 def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
@@ -136,7 +157,8 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     # the grip maneuvers with the relocation scene's hand (servo gains, press): the opening
     # direction searched there is the drive the relocation plays
     tracking = TrackingEnv(TrackingConfig(scene=maneuver_scene(config.env.noslip_iterations).replace(
-        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv), press=config.env.press))
+        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv, integrator=config.env.integrator), press=config.env.press,
+        impl=config.env.impl))
     ik = GripIK(tracking.mj_model, tracking.info)
     x = jnp.asarray(ik.default_x(style))[None]
     sa = jax.tree.map(lambda a: jnp.stack([a]), ik.style_arrays(style))
@@ -146,7 +168,7 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     static = stack_grips([make_grip(tracking, style, q_hand, points)])
     times["grip_ik_and_settle"] = time.perf_counter() - t
     t = time.perf_counter()
-    search = OpeningSearch()
+    search = OpeningSearch(init_std=config.opening_init_std)
     opening = search_opening(tracking, static, search, progress)
     times["opening_search"] = time.perf_counter() - t
     phi_scale = float(np.mean([m.max_opening for m in tracking.config.maneuvers]))
@@ -158,11 +180,11 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     planner = grip_planner(config, env, grip)
     dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
     n = config.train_tasks + config.eval_tasks
-    # 1.25 × the tasks wanted (some queries do not plan), in chunks of 32
-    batch = generate(planner, int(np.ceil(1.25 * n / 32) * 32), config.seed, dist, chunk=32)
-    plans = ok_plan_arrays(batch)
+    # 1.5 × the tasks wanted (some queries do not plan, some do not re-time), in chunks of 32
+    batch = generate(planner, int(np.ceil(1.5 * n / 32) * 32), config.seed, dist, chunk=32)
+    plans = timed(config, ok_plan_arrays(batch))
     if len(plans["n_steps"]) < n:
-        raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned "
+        raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned and re-timed "
                           f"({batch['status_counts']}); ask for fewer tasks")
     times["planning"] = time.perf_counter() - t
     t = time.perf_counter()

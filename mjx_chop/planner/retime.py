@@ -1,0 +1,101 @@
+"""Re-timing planned trajectories to the arm's joint-speed limit (host side, numpy).
+
+The planner follows the sticks' path at a Cartesian speed and turn rate; the arm IK along it is
+continuous, but where a joint meets its range (the wrist yaw's ±0.8 rad most often) the redundant
+swivel has to take over and the joints jump from ~0.4 to 2–9 rad/s within a step: in physics the
+palm jolts (~100 m/s²) and the held sticks fly out (notes of issue 12). ``retime`` keeps every
+plan's path and slows its clock where the arm would move too fast: each step's time stretch is
+1/f with f = min(1, max_joint_speed / joint speed), spread by a running minimum and mean over
+``window`` steps so the slowdown ramps in before the fast part and out after it; all arrays are
+resampled at the control rate on the new clock. The throw's swing and the release (phases ≥ 3)
+keep their clock: the release velocity is the throw.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from mjx_chop.errors import ConfigError
+from mjx_chop.planner.plan import PHASES
+
+SWING_PHASE = PHASES.index("throw")
+
+
+def stretch_factors(arm_q: np.ndarray, phase: np.ndarray, n_steps: int, dt: float, max_joint_speed: float,
+                    window: int) -> np.ndarray:
+    """(n_steps − 1,) clock rates f ∈ (0, 1] of each step of one plan: arm_q (L, 7) rad,
+    phase (L,) index, ``max_joint_speed`` rad/s, ``window`` steps of smoothing."""
+    speed = np.abs(np.diff(arm_q[:n_steps], axis=0)).max(-1) / dt  # (n − 1,)
+    f = np.minimum(1.0, max_joint_speed / np.maximum(speed, 1e-9))
+    f = np.where(phase[:n_steps - 1] >= SWING_PHASE, 1.0, f)
+    if window > 1 and len(f) > 1:
+        pad = window // 2
+        padded = np.pad(f, pad, mode="edge")
+        low = np.lib.stride_tricks.sliding_window_view(padded, 2 * pad + 1).min(-1)  # running minimum
+        padded = np.pad(low, pad, mode="edge")
+        f = np.lib.stride_tricks.sliding_window_view(padded, 2 * pad + 1).mean(-1)  # ramps
+        f = np.where(phase[:n_steps - 1] >= SWING_PHASE, 1.0, f)
+    return f
+
+
+def _resample(a: np.ndarray, s: np.ndarray, kind: str) -> np.ndarray:
+    """a (n, ...) at fractional indices s (m,): linear, normalized-linear (quaternions, last
+    axis) or nearest-below (discrete)."""
+    i0 = np.clip(np.floor(s).astype(int), 0, len(a) - 1)
+    if kind == "discrete":
+        return a[i0]
+    i1 = np.minimum(i0 + 1, len(a) - 1)
+    w = (s - i0).reshape((-1,) + (1,) * (a.ndim - 1))
+    if kind == "quat":
+        b = a[i1] * np.where(np.sum(a[i0] * a[i1], axis=-1, keepdims=True) < 0, -1.0, 1.0)  # short way round
+        out = (1 - w) * a[i0] + w * b
+        return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return (1 - w) * a[i0] + w * a[i1]
+
+
+KINDS = {"arm_q": "linear", "arm_reachable": "discrete", "stick_pos": "linear", "stick_quat": "quat", "phi": "linear",
+         "object_pos": "linear", "object_quat": "quat", "object_vel": "linear", "phase": "discrete", "contact": "discrete"}
+PER_TASK = ("n_steps", "object_kind", "object_sizes", "target_pos")
+
+
+def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, window: int = 25,
+           max_steps: int | None = None, max_jump: float = 0.1) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Re-time a batch of plans (``planner.tasks.ok_plan_arrays`` layout: leading N, per-step
+    arrays (N, L, ...)) so no arm joint moves faster than ``max_joint_speed`` (rad/s) outside the
+    throw. Returns the new batch (per-step arrays padded with their last entry to the longest
+    plan, ``time`` the new clock, ``object_vel`` scaled with the clock) and, per plan, whether it
+    fits: no more than ``max_steps`` steps (the longer ones are cut there) and no joint jumps more
+    than ``max_jump`` rad in one step (an IK branch change: stretching it would sweep the arm off
+    the path). Drop the ones that do not fit."""
+    if not max_joint_speed > 0 or window < 1 or not dt > 0:
+        raise ConfigError(f"max_joint_speed={max_joint_speed} rad/s, window={window}, dt={dt} s must be > 0")
+    unknown_keys = set(plans) - set(KINDS) - set(PER_TASK) - {"time"}
+    if unknown_keys:
+        raise ConfigError(f"retime does not know plan arrays {sorted(unknown_keys)}")
+    n = len(plans["n_steps"])
+    outs, lengths, rates, jumps = [], [], [], []
+    for k in range(n):
+        steps = int(plans["n_steps"][k])
+        f = stretch_factors(plans["arm_q"][k], plans["phase"][k], steps, dt, max_joint_speed, window)
+        clock = np.concatenate([[0.0], np.cumsum(1.0 / f)])  # new time of each old step, in steps
+        m = int(np.floor(clock[-1])) + 1
+        s = np.interp(np.arange(m, dtype=np.float64), clock, np.arange(steps, dtype=np.float64))
+        rate = np.interp(s, np.arange(steps - 1) + 0.5, f) if steps > 1 else np.ones(m)
+        outs.append({key: _resample(np.asarray(plans[key][k][:steps]), s, kind) for key, kind in KINDS.items() if key in plans})
+        lengths.append(m)
+        rates.append(rate)
+        jumps.append(float(np.abs(np.diff(plans["arm_q"][k][:steps], axis=0)).max(initial=0.0)))
+    limit = max_steps if max_steps is not None else max(lengths)
+    fits = (np.asarray(lengths) <= limit) & (np.asarray(jumps) <= max_jump)
+    width = min(max(lengths), limit)
+    result: dict[str, np.ndarray] = {key: np.asarray(plans[key]).copy() for key in PER_TASK if key in plans}
+    result["n_steps"] = np.minimum(np.asarray(lengths), width).astype(np.asarray(plans["n_steps"]).dtype)
+    for key in outs[0]:
+        rows = []
+        for o, r in zip(outs, rates):
+            a = o[key][:width]
+            if key == "object_vel":
+                a = a * r[:width, None]
+            rows.append(np.concatenate([a, np.repeat(a[-1:], width - len(a), axis=0)]))
+        result[key] = np.stack(rows).astype(np.asarray(plans[key]).dtype)
+    result["time"] = np.broadcast_to(np.arange(width) * dt, (n, width)).astype(np.float32).copy()
+    return result, fits
