@@ -72,6 +72,10 @@ class RelocationConfig:
     # by step 200; "discrete" solves the contacts in the servos' damped metric: 1.3 mm, 1 of 8
     # (notes of issue 12). MJX has no "discrete": pass "implicitfast" with impl 'jax'.
     integrator: str = "discrete"
+    # kg·m² (and kg) on the object's free joint: the 1.5 cm box (1.7 g, 6e-8 kg·m²) spun past the
+    # divergence guard between the sticks in 11 of 47 open-loop tasks; 1e-5 (150× its rotational
+    # inertia, +0.6 % mass): none, open-loop success 3 → 7 of 47 (1e-6: none, 3 of 47).
+    object_armature: float = 1e-5
     impl: str | None = None
     nthread: int | None = None
     episode_steps: int = 100  # the curriculum's first length (paper: 100 control steps)
@@ -105,7 +109,8 @@ class RelocationConfig:
     def scene(self) -> SceneConfig:
         return SceneConfig(table=True, objects=(ObjectSpec(self.object_type, tuple(self.object_sizes), PARK_XY),),
                            contact_set="tips", noslip_iterations=self.noslip_iterations, hand_kp=self.hand_kp,
-                           hand_kv=self.hand_kv, integrator=self.integrator)
+                           hand_kv=self.hand_kv, integrator=self.integrator,
+                           object_armature=self.object_armature)
 
     def validate(self) -> None:
         self.scene.validate()

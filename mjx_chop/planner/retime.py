@@ -4,11 +4,10 @@ The planner follows the sticks' path at a Cartesian speed and turn rate; the arm
 continuous, but where a joint meets its range (the wrist yaw's ±0.8 rad most often) the redundant
 swivel has to take over and the joints jump from ~0.4 to 2–9 rad/s within a step: in physics the
 palm jolts (~100 m/s²) and the held sticks fly out (notes of issue 12). ``retime`` keeps every
-plan's path and slows its clock where the arm would move too fast: each step's time stretch is
-1/f with f = min(1, max_joint_speed / joint speed), spread by a running minimum and mean over
-``window`` steps so the slowdown ramps in before the fast part and out after it; all arrays are
-resampled at the control rate on the new clock. The throw's swing and the release (phases ≥ 3)
-keep their clock: the release velocity is the throw.
+plan's path and slows its clock where the arm would move too fast: the fastest joint's speed is
+capped and its changes limited (``stretch_factors``), each step is stretched by planned / new
+speed, and all arrays are resampled at the control rate on the new clock. The throw's swing and
+the release (phases ≥ 3) keep their clock: the release velocity is the throw.
 """
 from __future__ import annotations
 
@@ -21,20 +20,24 @@ SWING_PHASE = PHASES.index("throw")
 
 
 def stretch_factors(arm_q: np.ndarray, phase: np.ndarray, n_steps: int, dt: float, max_joint_speed: float,
-                    window: int) -> np.ndarray:
+                    max_joint_acc: float) -> np.ndarray:
     """(n_steps − 1,) clock rates f ∈ (0, 1] of each step of one plan: arm_q (L, 7) rad,
-    phase (L,) index, ``max_joint_speed`` rad/s, ``window`` steps of smoothing."""
-    speed = np.abs(np.diff(arm_q[:n_steps], axis=0)).max(-1) / dt  # (n − 1,)
-    f = np.minimum(1.0, max_joint_speed / np.maximum(speed, 1e-9))
-    f = np.where(phase[:n_steps - 1] >= SWING_PHASE, 1.0, f)
-    if window > 1 and len(f) > 1:
-        pad = window // 2
-        padded = np.pad(f, pad, mode="edge")
-        low = np.lib.stride_tricks.sliding_window_view(padded, 2 * pad + 1).min(-1)  # running minimum
-        padded = np.pad(low, pad, mode="edge")
-        f = np.lib.stride_tricks.sliding_window_view(padded, 2 * pad + 1).mean(-1)  # ramps
-        f = np.where(phase[:n_steps - 1] >= SWING_PHASE, 1.0, f)
-    return f
+    phase (L,) index, ``max_joint_speed`` rad/s, ``max_joint_acc`` rad/s².
+
+    The fastest joint's speed along the path is capped at ``max_joint_speed`` and, by a forward
+    and a backward pass, may change by at most ``max_joint_acc`` · dt per step (so the slowdown
+    ramps in before a fast part and out after it, instead of a jolt); f = new speed / planned
+    speed. Steps of the throw's swing and release keep f = 1."""
+    speed = np.abs(np.diff(arm_q[:n_steps], axis=0)).max(-1) / dt  # (n − 1,) rad/s
+    swing = phase[:n_steps - 1] >= SWING_PHASE
+    u = np.where(swing, speed, np.minimum(speed, max_joint_speed))
+    step = max_joint_acc * dt
+    for i in range(1, len(u)):
+        u[i] = min(u[i], u[i - 1] + step)
+    for i in range(len(u) - 2, -1, -1):
+        u[i] = min(u[i], u[i + 1] + step)
+    u = np.where(swing, speed, u)
+    return np.where(speed > 1e-9, np.minimum(1.0, u / np.maximum(speed, 1e-12)), 1.0)
 
 
 def _resample(a: np.ndarray, s: np.ndarray, kind: str) -> np.ndarray:
@@ -57,7 +60,7 @@ KINDS = {"arm_q": "linear", "arm_reachable": "discrete", "stick_pos": "linear", 
 PER_TASK = ("n_steps", "object_kind", "object_sizes", "target_pos")
 
 
-def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, window: int = 25,
+def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, max_joint_acc: float = 5.0,
            max_steps: int | None = None, max_jump: float = 0.1) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Re-time a batch of plans (``planner.tasks.ok_plan_arrays`` layout: leading N, per-step
     arrays (N, L, ...)) so no arm joint moves faster than ``max_joint_speed`` (rad/s) outside the
@@ -66,8 +69,9 @@ def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, wind
     fits: no more than ``max_steps`` steps (the longer ones are cut there) and no joint jumps more
     than ``max_jump`` rad in one step (an IK branch change: stretching it would sweep the arm off
     the path). Drop the ones that do not fit."""
-    if not max_joint_speed > 0 or window < 1 or not dt > 0:
-        raise ConfigError(f"max_joint_speed={max_joint_speed} rad/s, window={window}, dt={dt} s must be > 0")
+    if not (max_joint_speed > 0 and max_joint_acc > 0 and dt > 0):
+        raise ConfigError(f"max_joint_speed={max_joint_speed} rad/s, max_joint_acc={max_joint_acc} rad/s², dt={dt} s "
+                          "must be > 0")
     unknown_keys = set(plans) - set(KINDS) - set(PER_TASK) - {"time"}
     if unknown_keys:
         raise ConfigError(f"retime does not know plan arrays {sorted(unknown_keys)}")
@@ -75,9 +79,9 @@ def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, wind
     outs, lengths, rates, jumps = [], [], [], []
     for k in range(n):
         steps = int(plans["n_steps"][k])
-        f = stretch_factors(plans["arm_q"][k], plans["phase"][k], steps, dt, max_joint_speed, window)
+        f = stretch_factors(plans["arm_q"][k], plans["phase"][k], steps, dt, max_joint_speed, max_joint_acc)
         clock = np.concatenate([[0.0], np.cumsum(1.0 / f)])  # new time of each old step, in steps
-        m = int(np.floor(clock[-1])) + 1
+        m = int(np.ceil(clock[-1] - 1e-9)) + 1  # the last sample at or after the end (interp holds the end)
         s = np.interp(np.arange(m, dtype=np.float64), clock, np.arange(steps, dtype=np.float64))
         rate = np.interp(s, np.arange(steps - 1) + 0.5, f) if steps > 1 else np.ones(m)
         outs.append({key: _resample(np.asarray(plans[key][k][:steps]), s, kind) for key, kind in KINDS.items() if key in plans})

@@ -157,7 +157,7 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
     for k, obj in enumerate(cfg.objects):
         name = f"object{k}"
         body = world.add_body(name=name, pos=[obj.position[0], obj.position[1], 0.05])
-        body.add_freejoint(name=f"{name}_free")
+        body.add_freejoint(name=f"{name}_free").armature = cfg.object_armature
         rest = _object_geom(body, f"{name}_geom", obj.type, obj.sizes)
         body.pos = [obj.position[0], obj.position[1], rest]
         object_names.append(name)

@@ -91,6 +91,10 @@ class SceneConfig:
     stick_radius: float = 0.004  # m
     stick_density: float = 1000.0  # kg/m^3
     stick_armature: float = 1e-4  # on the free joints, as the original: conditions the mass matrix
+    # kg·m² (and kg) on the objects' free joints. A 1.5 cm box of 1.7 g has 6e-8 kg·m² of inertia:
+    # squeezed between the sticks it spun past 200 rad/s (the divergence guard) in 11 of 47
+    # open-loop relocations (notes of issue 12).
+    object_armature: float = 0.0
     # --- PD servos (position actuators, damping kv integrated implicitly)
     arm_kp: float = 2000.0  # N·m/rad, shoulder + elbow
     arm_kv: float = 200.0  # N·m·s/rad
@@ -125,6 +129,8 @@ class SceneConfig:
         for name in ("iterations", "ls_iterations"):
             if getattr(self, name) < 1:
                 raise out_of_range(name, getattr(self, name), 1, 1000)
+        if not self.object_armature >= 0:
+            raise ConfigError(f"object_armature={self.object_armature!r} must be ≥ 0 (kg·m²)")
         for name in ("stick_half_length", "stick_radius", "stick_density", "impratio"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r} must be > 0")
