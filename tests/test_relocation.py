@@ -198,6 +198,19 @@ def test_refusals(env) -> None:
         RelocateRunConfig(budget="huge").validate()
     with pytest.raises(ConfigError):
         RelocateRunConfig(style="no-such-style").validate()
+    with pytest.raises(ConfigError, match="max_joint_speed=0"):
+        RelocateRunConfig(max_joint_speed=0).validate()
+    # a run folder written before the integrator, armature and re-timing fields existed is read
+    # as it ran, not with today's defaults
+    old = RelocateRunConfig().to_dict()
+    for k in ("opening_init_std", "max_joint_speed"):
+        old.pop(k)
+    for k in ("integrator", "object_armature"):
+        old["env"].pop(k)
+    legacy = RelocateRunConfig.from_dict(old)
+    assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std) == (
+        "implicitfast", 0.0, None, 0.08)
+    assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
 
 
 def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:

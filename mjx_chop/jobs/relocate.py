@@ -41,6 +41,9 @@ from mjx_chop.planner.retime import retime
 from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays
 
 BUDGET_NAMES = ("cpu", "paper")
+# What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
+LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None}
+LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
 CHECKPOINT = "checkpoint.npz"
 
@@ -108,9 +111,15 @@ class RelocateRunConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RelocateRunConfig":
-        """The config a run folder's ``config.json`` holds."""
+        """The config a run folder's ``config.json`` holds. A field the file lacks (added since
+        the run was made) takes the value that reproduces the run (``LEGACY_VALUES``), not
+        today's default."""
         d = {k: v for k, v in d.items() if k != "ppo"}
+        for k, v in LEGACY_VALUES.items():
+            d.setdefault(k, v)
         env = dict(d.pop("env"))
+        for k, v in LEGACY_ENV_VALUES.items():
+            env.setdefault(k, v)
         env["object_sizes"] = tuple(env["object_sizes"])
         d["ppo_changes"] = tuple((k, v) for k, v in d.get("ppo_changes", ()))
         return cls(env=RelocationConfig(**env), **d)
@@ -280,7 +289,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     if os.path.exists(cfg_path) and not overwrite:
         with open(cfg_path) as f:
             stored = json.load(f)
-        try:  # fields added since the run began take their defaults
+        try:  # fields added since the run began take the values that reproduce it
             same = json.loads(json.dumps(RelocateRunConfig.from_dict(stored).to_dict())) == json.loads(json.dumps(config.to_dict()))
         except (TypeError, KeyError):
             same = False
