@@ -363,3 +363,22 @@ def test_turn_rate_bound_lengthens_the_approach(planner, start) -> None:
     turn = float(quat_angle(query.stick_quat, grasp_quat))
     assert float(slow_res.durations[0]) >= turn / rate - planner.config.dt
     assert float(slow_res.durations[0]) > float(fast_res.durations[0])
+
+
+def test_carry_height_lifts_the_carried_object(planner, start) -> None:
+    """With ``carry_height`` the relocate path lifts the object mid-way; without it the shortest
+    path keeps it near the table."""
+    import dataclasses
+
+    lifted = Planner(planner.geom, planner.frame, *planner.params, dataclasses.replace(planner.config, carry_height=0.03))
+    query = _query(planner, start)
+    rest = float(query.object_pos[2])
+    heights = []
+    for p in (planner, lifted):
+        res = p.plan(query)
+        assert STATUS[int(res.status)] == "ok"
+        tr = res.trajectory
+        carried = np.asarray(tr.object_pos[:int(tr.n_steps), 2])[np.asarray(tr.phase[:int(tr.n_steps)]) == 2]
+        heights.append(float(carried.max()) - rest)
+    # the floor is 0.03 · 4s(1 − s): 3 cm at the middle (within the barrier's softness)
+    assert heights[1] >= 0.025 > heights[0]

@@ -203,13 +203,13 @@ def test_refusals(env) -> None:
     # a run folder written before the integrator, armature and re-timing fields existed is read
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
-    for k in ("opening_init_std", "max_joint_speed"):
+    for k in ("opening_init_std", "max_joint_speed", "carry_height"):
         old.pop(k)
     for k in ("integrator", "object_armature"):
         old["env"].pop(k)
     legacy = RelocateRunConfig.from_dict(old)
-    assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std) == (
-        "implicitfast", 0.0, None, 0.08)
+    assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
+            legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
 
 

@@ -42,7 +42,7 @@ from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generat
 
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
-LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None}
+LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
 CHECKPOINT = "checkpoint.npz"
@@ -71,6 +71,11 @@ class RelocateRunConfig:
     # wrist joint meets its range the planned joints jumped to 2–9 rad/s and the jolt dropped the
     # sticks in 18 of 50 open-loop tasks (notes of issue 12); None keeps the planner's clock.
     max_joint_speed: float | None = 1.0
+    # m: the planner lifts the carried object this high mid-way (``PlannerConfig.carry_height``).
+    # With 0 the plans carry it 3–10 mm above the table and physics drags it along the table
+    # (open-loop success 7 of 50, partly by pushing); with 0.03 the lifted object falls out of the
+    # sticks (0 of 50; a 3× or 8× stronger squeeze: 1 of 50) — the grasp does not hold it yet.
+    carry_height: float = 0.0
     num_epochs: int | None = None  # None: the budget's
     # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest
     curriculum_first_epochs: int = 40
@@ -89,6 +94,8 @@ class RelocateRunConfig:
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if not self.carry_height >= 0:
+            raise ConfigError(f"carry_height={self.carry_height} must be ≥ 0 (m)")
         if self.max_joint_speed is not None and not self.max_joint_speed > 0:
             raise ConfigError(f"max_joint_speed={self.max_joint_speed} must be > 0 (rad/s) or None")
         if not self.opening_init_std > 0:
@@ -125,7 +132,8 @@ class RelocateRunConfig:
         return cls(env=RelocationConfig(**env), **d)
 
     def planner_config(self) -> PlannerConfig:
-        return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps)
+        return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps,
+                             carry_height=self.carry_height)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -81,6 +81,10 @@ class PlannerConfig:
     path_linesearch: str = "zoom"
     margin: float = 0.01  # m, clog barrier margin
     relocate_lift: float = 0.04  # m: the relocate path's starts lift the object off the table first
+    # m: the carried object keeps above carry_height · 4s(1 − s) over the table along the relocate
+    # path (s its parameter); 0: only above the table, where the shortest path slides it along the
+    # table 3–10 mm up and physics drags it off the sticks (notes of issue 12)
+    carry_height: float = 0.0
     barrier_weight: float = 10.0  # weight of the mean clog term against the path length (m); 1 let a
     # relocate path graze the table by 0.5 mm past an obstacle in 15 iterations
     n_swivel: int = 32  # arm IK swivel samples for the candidates' checks
@@ -364,7 +368,8 @@ class Planner:
         def one_path(k, p0, p3, q0, q3, off, rad, lift, soft, t_rad):
             return plan_path(k, p0, p3, q0, q3, off, query.obstacles, rad, cfg.margin, cfg.path_samples,
                              cfg.path_starts, cfg.path_iterations, cfg.barrier_weight,
-                             linesearch=cfg.path_linesearch, base_lift=lift, soft_table=soft, table_radius=t_rad)
+                             linesearch=cfg.path_linesearch, base_lift=lift, soft_table=soft, table_radius=t_rad,
+                             carry_height=cfg.carry_height)
 
         lifts = jnp.array([0.0, cfg.relocate_lift])
         soft = jnp.zeros((2, 5), bool).at[1, 4].set(True)  # the carried object vs the table

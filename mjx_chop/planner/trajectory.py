@@ -72,7 +72,8 @@ SOFT_TABLE_TOLERANCE = 0.001  # m a carried object may sink below its resting he
 def path_cost(inner: jax.Array, p0: jax.Array, p3: jax.Array, rotated: jax.Array, obstacles: Obstacles,
               radius: jax.Array | float, margin: float, barrier_weight: float,
               soft_table: jax.Array | None = None,
-              table_radius: jax.Array | None = None) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+              table_radius: jax.Array | None = None, carry_height: jax.Array | float = 0.0,
+              ) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
     """Length + barrier_weight · mean clog of the carried points' clearance, for inner control
     points (6,); ``rotated`` from ``carried_offsets``. Points flagged in ``soft_table`` (P,) — a
     carried object that starts and ends resting on the table, where a barrier is ill-posed —
@@ -89,7 +90,9 @@ def path_cost(inner: jax.Array, p0: jax.Array, p3: jax.Array, rotated: jax.Array
     t_radius = radius if table_radius is None else jnp.broadcast_to(table_radius, radius.shape)
     table = points[..., 2] - obstacles.table_z - t_radius
     spheres = clearance(points, Obstacles(jnp.asarray(-jnp.inf), obstacles.centres, obstacles.radii), radius)
-    table_cost = jnp.where(soft, 1e4 * jax.nn.relu(-table) ** 2 / margin ** 2, clog(table, margin))
+    s = jnp.linspace(0.0, 1.0, rotated.shape[0])[:, None]
+    floor = carry_height * 4.0 * s * (1.0 - s)  # (S, 1) m the soft points keep above the table
+    table_cost = jnp.where(soft, 1e4 * jax.nn.relu(floor - table) ** 2 / margin ** 2, clog(table, margin))
     barrier = jnp.mean(clog(spheres, margin) + table_cost)
     table_clear = jnp.where(soft, table + SOFT_TABLE_TOLERANCE, table)
     return length + barrier_weight * barrier, (length, jnp.min(jnp.minimum(spheres, table_clear)))
@@ -99,7 +102,8 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
               obstacles: Obstacles, radius: jax.Array | float = 0.004, margin: float = 0.01, n_samples: int = 64,
               n_starts: int = 8, iterations: int = 100, barrier_weight: float = 1.0,
               lift: float = 0.1, linesearch: str = "zoom", base_lift: jax.Array | float = 0.0,
-              soft_table: jax.Array | None = None, table_radius: jax.Array | None = None) -> PathResult:
+              soft_table: jax.Array | None = None, table_radius: jax.Array | None = None,
+              carry_height: jax.Array | float = 0.0) -> PathResult:
     """Optimize the two inner control points from ``n_starts`` starts (straight line + random
     lifts up to ``lift`` m; every start raised by ``base_lift`` m, e.g. to lift a carried object off
     the table first), keep the cheapest. ``linesearch``: "zoom" (strong Wolfe, optax's
@@ -115,7 +119,7 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
 
     def objective(v):
         return path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight, soft_table,
-                         table_radius)[0]
+                         table_radius, carry_height)[0]
 
     if linesearch == "zoom":
         search = optax.scale_by_zoom_linesearch(max_linesearch_steps=8)
@@ -134,7 +138,7 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
             return (optax.apply_updates(v, updates), state), None
         (v, _), _ = jax.lax.scan(step, (v0, opt.init(v0)), None, length=iterations)
         cost, (length, min_clear) = path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight,
-                                              soft_table, table_radius)
+                                              soft_table, table_radius, carry_height)
         return v, cost, length, min_clear
 
     vs, costs, lengths, clears = jax.vmap(run)(starts)
