@@ -105,13 +105,14 @@ class RelocateRunConfig:
 
     def ppo(self) -> PPOConfig:
         """The named budget without the imitation warm start (the policy is residual on the
-        planned targets: zero action already is the open-loop plan), σ 0.5 → 0.1 (in action units, 0.05 rad each, before the 0.1 filter; with 0.2 → 0.05 the
-        policy tracked the plan slightly better but relocated less often than it: 4 vs 7 of 50)."""
+        planned targets: zero action already is the open-loop plan), σ 0.2 → 0.05 (action units of
+        0.05 rad, before the 0.1 filter). σ 0.5 → 0.1 relocated as often (4 of 50, open loop 7) with
+        less reward per step (0.300 vs 0.313; notes of issue 12)."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
-            changes |= {"num_epochs": epochs, "sigma_start": 0.5, "sigma_end": 0.1,
+            changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
             changes["num_epochs"] = self.num_epochs
