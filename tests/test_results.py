@@ -23,6 +23,30 @@ def _plain(x):
     return json.loads(json.dumps(x))
 
 
+# SceneConfig fields added after a result was made, with the value the code that made it used
+# (today's defaults: a result without them ran exactly as today's default scene).
+SCENE_FIELDS_ADDED = {"integrator": "implicitfast", "object_armature": 0.0}
+
+
+def _recorded(config):
+    """A recorded config with the scene fields added since filled in (``SCENE_FIELDS_ADDED``)."""
+    if isinstance(config, dict):
+        out = {k: _recorded(v) for k, v in config.items()}
+        if "sim_dt" in out and "noslip_iterations" in out:  # a SceneConfig
+            for k, v in SCENE_FIELDS_ADDED.items():
+                out.setdefault(k, v)
+        return out
+    if isinstance(config, list):
+        return [_recorded(v) for v in config]
+    return config
+
+
+def test_added_scene_fields_default_to_what_older_results_ran() -> None:
+    from mjx_chop.scene import SceneConfig
+
+    assert {k: getattr(SceneConfig(), k) for k in SCENE_FIELDS_ADDED} == SCENE_FIELDS_ADDED
+
+
 @pytest.mark.parametrize("path", FILES, ids=[os.path.relpath(p, RESULTS) for p in FILES])
 def test_every_result_has_provenance(path) -> None:
     with open(path) as f:
@@ -41,7 +65,7 @@ def test_tracking_results_match_todays_config() -> None:
 
     learns = _load("tracking_learns.json")
     assert {"trained_score", "zero_action_score", "curve"} <= set(learns)
-    assert learns["provenance"]["config"]["tracking"] == _plain(TrackingConfig().to_dict())
+    assert _recorded(learns["provenance"]["config"]["tracking"]) == _plain(TrackingConfig().to_dict())
     assert learns["provenance"]["config"]["ppo"] == _plain(cpu_budget().__dict__)
     train = _load("bench_train.json")
     assert {"trainer_samples_per_s", "num_envs", "trainer_over_best_raw"} <= set(train)
@@ -60,5 +84,5 @@ def test_sweep_results_match_todays_config(param) -> None:
     cfg = SweepConfig(param=param, values=tuple(tuple(v) if isinstance(v, list) else v for v in result["values"]),
                       seeds=tuple(result["seeds"]))
     recorded = result["provenance"]["config"]
-    assert recorded["tracking"] == _plain(cfg.tracking().to_dict())
+    assert _recorded(recorded["tracking"]) == _plain(cfg.tracking().to_dict())
     assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
