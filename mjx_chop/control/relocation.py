@@ -100,9 +100,6 @@ class RelocationConfig:
     hand_kv: float = 0.5  # N·m·s/rad (the grip maneuvers')
     press: float = 0.024  # m
     drive_lead_steps: int = 3  # the hand's drive leads φ(t) (filter and servo lag)
-    # the drive's gain where φ < 0 (the grasp closing past touch); 3 or 8 did not keep a lifted
-    # box in the sticks open-loop (1 of 50 each; notes of issue 12)
-    squeeze_gain: float = 1.0
     settle_steps: int = 50  # control steps after the plan's end before success is judged (0.5 s)
     success_distance: float = 0.02  # m, object centre from its goal
     rest_height_tolerance: float = 0.005  # m, object centre height from its resting height
@@ -131,8 +128,6 @@ class RelocationConfig:
                 raise ConfigError(f"reward_scales[{k!r}]={v!r} must be ≥ 0")
         if self.object_lost_distance is not None and not self.object_lost_distance > 0:
             raise ConfigError(f"object_lost_distance={self.object_lost_distance!r} must be > 0 (or None: off)")
-        if not self.squeeze_gain > 0:
-            raise ConfigError(f"squeeze_gain={self.squeeze_gain!r} must be > 0")
         if self.settle_steps < 0 or self.drive_lead_steps < 0:
             raise ConfigError(f"settle_steps={self.settle_steps} and drive_lead_steps={self.drive_lead_steps} must be ≥ 0")
 
@@ -438,8 +433,7 @@ def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.nda
     phi = edge(np.asarray(plans["phi"], np.float64))
     led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
     bound = c.action_limit * c.action_scale
-    gain = np.where(led < 0, c.squeeze_gain, 1.0)[..., None]
-    drive = np.clip(gain * led[..., None] * grip.direction / grip.phi_scale, -bound, bound)
+    drive = np.clip(led[..., None] * grip.direction / grip.phi_scale, -bound, bound)
     q_settled = grip.qpos[np.asarray(env.base.hand_qadr)]
     q_hand_ref = q_settled + phi[..., None] * grip.dq_dphi
     hand_vel = np.gradient(phi, dt, axis=1)[..., None] * grip.dq_dphi

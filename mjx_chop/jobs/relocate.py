@@ -74,7 +74,7 @@ class RelocateRunConfig:
     # m: the planner lifts the carried object this high mid-way (``PlannerConfig.carry_height``).
     # With 0 the plans carry it 3–10 mm above the table and physics drags it along the table
     # (open-loop success 7 of 50, partly by pushing); with 0.03 the lifted object falls out of the
-    # sticks (0 of 50; a 3× or 8× stronger squeeze: 1 of 50) — the grasp does not hold it yet.
+    # sticks (0 of 50; a 3× or 8× stronger closing drive: 1 of 50) — the grasp does not hold it yet.
     carry_height: float = 0.0
     num_epochs: int | None = None  # None: the budget's
     # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest

@@ -55,7 +55,7 @@ def _resample(a: np.ndarray, s: np.ndarray, kind: str) -> np.ndarray:
     return (1 - w) * a[i0] + w * a[i1]
 
 
-KINDS = {"arm_q": "linear", "arm_reachable": "discrete", "stick_pos": "linear", "stick_quat": "quat", "phi": "linear",
+RESAMPLE = {"arm_q": "linear", "arm_reachable": "discrete", "stick_pos": "linear", "stick_quat": "quat", "phi": "linear",
          "object_pos": "linear", "object_quat": "quat", "object_vel": "linear", "phase": "discrete", "contact": "discrete"}
 PER_TASK = ("n_steps", "object_kind", "object_sizes", "target_pos")
 
@@ -72,7 +72,7 @@ def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, max_
     if not (max_joint_speed > 0 and max_joint_acc > 0 and dt > 0):
         raise ConfigError(f"max_joint_speed={max_joint_speed} rad/s, max_joint_acc={max_joint_acc} rad/s², dt={dt} s "
                           "must be > 0")
-    unknown_keys = set(plans) - set(KINDS) - set(PER_TASK) - {"time"}
+    unknown_keys = set(plans) - set(RESAMPLE) - set(PER_TASK) - {"time"}
     if unknown_keys:
         raise ConfigError(f"retime does not know plan arrays {sorted(unknown_keys)}")
     n = len(plans["n_steps"])
@@ -84,7 +84,7 @@ def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, max_
         m = int(np.ceil(clock[-1] - 1e-9)) + 1  # the last sample at or after the end (interp holds the end)
         s = np.interp(np.arange(m, dtype=np.float64), clock, np.arange(steps, dtype=np.float64))
         rate = np.interp(s, np.arange(steps - 1) + 0.5, f) if steps > 1 else np.ones(m)
-        outs.append({key: _resample(np.asarray(plans[key][k][:steps]), s, kind) for key, kind in KINDS.items() if key in plans})
+        outs.append({key: _resample(np.asarray(plans[key][k][:steps]), s, kind) for key, kind in RESAMPLE.items() if key in plans})
         lengths.append(m)
         rates.append(rate)
         jumps.append(float(np.abs(np.diff(plans["arm_q"][k][:steps], axis=0)).max(initial=0.0)))

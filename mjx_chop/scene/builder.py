@@ -110,8 +110,7 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
     spec.modelname = f"chopsticks_{cfg.morphology}"
     opt = spec.option
     opt.timestep = cfg.sim_dt
-    opt.integrator = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST, "discrete": mujoco.mjtIntegrator.mjINT_DISCRETE,
-                      "euler": mujoco.mjtIntegrator.mjINT_EULER}[cfg.integrator]
+    opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{cfg.integrator.upper()}")
     opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[cfg.solver]
     opt.cone = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}[cfg.cone]
     opt.iterations = cfg.iterations
