@@ -211,6 +211,13 @@ def test_refusals(env) -> None:
     assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
             legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
+    # a removed option reads when it held its no-op value, and is refused otherwise
+    removed = RelocateRunConfig().to_dict()
+    removed["env"]["squeeze_gain"] = 1.0
+    assert RelocateRunConfig.from_dict(removed) == RelocateRunConfig()
+    removed["env"]["squeeze_gain"] = 3.0
+    with pytest.raises(ConfigError, match="squeeze_gain"):
+        RelocateRunConfig.from_dict(removed)
 
 
 def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:

@@ -44,6 +44,8 @@ BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0}
+# Fields removed since, with the value under which dropping them changes nothing.
+REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
 CHECKPOINT = "checkpoint.npz"
 
@@ -129,6 +131,10 @@ class RelocateRunConfig:
         env = dict(d.pop("env"))
         for k, v in LEGACY_ENV_VALUES.items():
             env.setdefault(k, v)
+        for k, v in REMOVED_ENV_VALUES.items():
+            if k in env and env.pop(k) != v:
+                raise ConfigError(f"the run was made with env.{k}, an option since removed; only {k}={v} "
+                                  "(what the code does now) can be resumed; pass --overwrite to start over")
         env["object_sizes"] = tuple(env["object_sizes"])
         d["ppo_changes"] = tuple((k, v) for k, v in d.get("ppo_changes", ()))
         return cls(env=RelocationConfig(**env), **d)
