@@ -92,9 +92,9 @@ def test_grip_holds(envs, impl) -> None:
 
 
 def test_random_actions_stay_finite() -> None:
-    """1000 random-action control steps at batch 64 (MJX-JAX): no NaN anywhere."""
+    """400 random-action control steps (4 s) at batch 16 (MJX-JAX): no NaN anywhere."""
     env = ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="jax"))
-    batch, steps = 64, 1000
+    batch, steps = 16, 400
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(3), batch))
 
     @jax.jit

@@ -244,7 +244,7 @@ class GripIK:
         n = len(self.fingers)
 
         def objective(v):
-            return self.loss(self._q_of_u(v[:-n]), v[-n:], x, sa, sticks)
+            return self._loss_jit(self._q_of_u(v[:-n]), v[-n:], x, sa, sticks)
 
         # Capping the zoom line search bounds the work per iteration; under vmap every lane
         # waits for the slowest one, so an uncapped search makes batches slow.
@@ -272,9 +272,15 @@ class GripIK:
             residual=residual,
             penetration=jnp.maximum(-own, 0.0) * sa.mask,
             clearance=jnp.min(clear[tip], axis=1),
-            loss=self.loss(q, theta, x, sa, sticks),
+            loss=self._loss_jit(q, theta, x, sa, sticks),
             theta=theta * sa.mask,
         )
+
+    @functools.cached_property
+    def _loss_jit(self):
+        """``loss`` as one jitted call: L-BFGS, its line search and vmap trace the objective many
+        times, and a jitted callee is traced once per signature (the batched IK traced in 20 s, now 6)."""
+        return jax.jit(self.loss)
 
     @functools.cached_property
     def solve_batch(self):
