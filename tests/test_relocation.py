@@ -249,3 +249,93 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     assert os.path.exists(played["gif"]) and played["distance_m"] == straight["policy"]["distance_m"][1]
     with pytest.raises(ConfigError, match="another config"):
         run_relocate(dataclasses.replace(cfg, seed=1), str(a), str(a / "res"), progress=False, make_setup=fake_setup)
+
+
+def test_grip_check_and_held_targets_on_the_keyframe_grip(env) -> None:
+    """``check_settled_grip`` tells a held grip from a dropped one (and ranks it first);
+    ``hold_offsets`` with zero offsets is MjData stepped with the same targets; the drive
+    calibration refuses a drive that does not open the sticks."""
+    from mjx_chop.control.relocation import (GripCheck, calibrate_drive_scale, check_settled_grip, hold_offsets,
+                                             stick_tips)
+    from mjx_chop.grip.styles import parse_style
+
+    grip = _grip(env)
+    style = parse_style("standard")
+    held = check_settled_grip(env, style, grip.qpos, grip.ctrl, hold_steps=20)
+    assert held.held and held.realized <= 4 and held.stick_overlap_m >= 0.0
+    moved = grip.qpos.copy()
+    moved[env.stick_qadr[0] + 2] += 0.05  # the upper stick 5 cm above the hand
+    dropped = check_settled_grip(env, style, moved, grip.ctrl, hold_steps=20)
+    assert not dropped.held
+    assert held.rank(4) < dropped.rank(4)
+    assert GripCheck(True, 4, 0, 0.0, 0.01).rank(4) < GripCheck(True, 3, 0, 0.0, 0.001).rank(4)  # contacts before gap
+
+    steps = 10
+    q = hold_offsets(env, grip.qpos, grip.ctrl, np.zeros((1, env.action_size)), ramp_steps=5, hold_steps=steps - 5)[0]
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = grip.qpos
+    d.ctrl[:] = grip.ctrl
+    mujoco.mj_forward(m, d)
+    for _ in range(steps * int(round(env.config.scene.ctrl_dt / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+    np.testing.assert_allclose(q, d.qpos, atol=1e-9)
+    mujoco.mj_forward(m, d)  # body poses of the final qpos
+    tips = stick_tips(env, d.qpos)
+    for k, s in enumerate(STICK_NAMES):
+        body = d.body(s)
+        np.testing.assert_allclose(tips[k], body.xpos + env.config.scene.stick_half_length * body.xmat.reshape(3, 3)[:, 0],
+                                   atol=1e-9)
+    with pytest.raises(ConfigError, match="does not open"):
+        calibrate_drive_scale(env, grip.qpos, grip.ctrl, np.zeros(env.action_size), 0.03, 0.2,
+                              scales=np.array([0.0, 1.0, 2.0]))
+
+
+def test_drive_table_and_closing_drive_in_the_tasks(env) -> None:
+    """The tasks' hand drive: s(φ)·v from the calibrated table (linear in between); with a closing
+    direction w, s(max φ so far)·v + (max φ so far − φ)/span·w."""
+    grip = _grip(env)
+    rng = np.random.default_rng(0)
+    v, w = rng.normal(0, 0.01, env.action_size), rng.normal(0, 0.01, env.action_size)
+    table = dict(direction=v, drive_phi=np.array([-1.0, 0.0, 0.05, 0.1]), drive_scale=np.array([-10.0, 0.0, 0.5, 2.0]))
+    plans = _plans(env, grip, n=1)
+    phi = np.concatenate([np.linspace(0.0, 0.1, 11), np.linspace(0.1, 0.06, 5)[1:], np.full(L - 15, 0.06)])
+    plans["phi"] = phi[None]
+    lead = env.config.drive_lead_steps
+    led = phi[np.minimum(np.arange(L) + lead, L - 1)]
+    opened = make_tasks(env, dataclasses.replace(grip, **table), plans, jax.random.key(0))
+    want = np.interp(led, table["drive_phi"], table["drive_scale"])[:, None] * v
+    np.testing.assert_allclose(np.asarray(opened.drive)[0, :L], want, atol=1e-6)
+    assert np.isclose(np.interp(0.075, table["drive_phi"], table["drive_scale"]), 1.25)
+    closing = make_tasks(env, dataclasses.replace(grip, **table, close_direction=w, close_span=0.08), plans,
+                         jax.random.key(0))
+    widest = np.maximum.accumulate(led)
+    want = (np.interp(widest, table["drive_phi"], table["drive_scale"])[:, None] * v
+            + ((widest - led) / 0.08)[:, None] * w)
+    np.testing.assert_allclose(np.asarray(closing.drive)[0, :L], want, atol=1e-6)
+    assert np.allclose(np.asarray(closing.drive)[0, L - 1], 2.0 * v + 0.5 * w, atol=1e-6)
+
+
+def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:
+    """``grip_candidates`` 0 → the style's default x; 3 → the candidate whose settled grip ranks
+    first among those whose IK reaches every contact; a given ``grip_x`` is used as is."""
+    from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
+    from mjx_chop.grip.ik import GripIK
+    from mjx_chop.grip.styles import parse_style
+    from mjx_chop.jobs.relocate import RelocateRunConfig, choose_grip
+
+    style = parse_style("standard")
+    ik = GripIK(TrackingEnv(TrackingConfig()).mj_model, env.info)
+    x0, _, _, rec0 = choose_grip(RelocateRunConfig(), env, ik, style)
+    np.testing.assert_allclose(x0, ik.default_x(style), atol=1e-6)
+    assert rec0["candidates"] == 1 and rec0["chosen"] == 0
+    x3, q3, pts, rec3 = choose_grip(RelocateRunConfig(grip_candidates=3), env, ik, style)
+    assert rec3["candidates"] == 3 and q3.shape == (env.action_size,) and pts.shape == (5, 3)
+    assert rec3["checks"][0]["candidate"] == rec3["chosen"]
+    chosen = rec3["check"]  # the chosen grip settled again: the check the ranking saw
+    assert (not chosen["held"], chosen["tip_gap_m"]) == (rec3["checks"][0]["dropped"], pytest.approx(rec3["checks"][0]["tip_gap_m"], abs=1e-5))
+    given = (0.11, 0.12, 0.12, 0.12, 0.13)
+    xg, _, _, _ = choose_grip(RelocateRunConfig(grip_x=given), env, ik, style)
+    np.testing.assert_allclose(xg, given, atol=1e-6)
+    with pytest.raises(ConfigError, match="grip_x has 2"):
+        RelocateRunConfig(grip_x=(0.1, 0.1)).validate()

@@ -14,7 +14,10 @@ maneuver).
   q*(t) = q_plan(t) + (kv/kp)·q̇_plan(t) (a position servo with damping kv lags a ramp by
   kv/kp: 0.1 s on the shoulder); the hand's targets are the pressed grip pose plus the open-loop
   drive that opens the sticks by the plan's φ(t) (the grip stage's physical opening direction v,
-  δq = v·φ(t + lead)/φ̄_max), plus the policy's action δq through the low-pass filter. The
+  δq = v·φ(t + lead)/φ̄_max; or, measured in this scene, δq = s(φ̂)·v + (φ̂ − φ)/span·w with φ̂ the
+  widest φ so far, s the calibrated scale and w the closing direction: ``search_drive_direction``,
+  ``calibrate_drive_scale``, ``search_close_direction``), plus the policy's action δq through
+  the low-pass filter. The
   policy is residual on the planned targets: zero action replays the plan open-loop (the
   baseline of the evaluation), a choice of ours (the paper adds δq to the grip pose q*).
 * Reward r = exp(Σ_k reward/k), reward/k = −scale_k · error_k (``RelocationConfig.reward_scales``,
@@ -36,6 +39,7 @@ maneuver).
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -206,6 +210,16 @@ class RelocationGrip:
     dq_dphi: np.ndarray
     direction: np.ndarray
     phi_scale: float
+    # the drive's scale s(φ) along ``direction``, interpolated (``calibrate_drive_scale``);
+    # None: s = φ/φ̄ (the maneuvers' normalization)
+    drive_phi: np.ndarray | None = None
+    drive_scale: np.ndarray | None = None
+    # The closing drive (``search_close_direction``): the hand's targets that close the opened
+    # sticks (n_hand,) rad per unit, and the planned φ decrease (rad) one unit makes. Pulling the
+    # opening drive back does not close them (the fingers let the upper stick go); with a closing
+    # direction the drive is s(max φ so far)·v + c·w, c = (max φ so far − φ)/close_span.
+    close_direction: np.ndarray | None = None
+    close_span: float = 1.0
 
 
 class RelocationEnv(HandTaskEnv):
@@ -415,6 +429,201 @@ def make_relocation_grip(env: RelocationEnv, style, q_hand: np.ndarray, contact_
                           direction=np.asarray(direction), phi_scale=float(phi_scale))
 
 
+class GripCheck(NamedTuple):
+    """How a settled grip holds its sticks (native MuJoCo, after ``hold_steps`` more steps):
+    ``held`` both stick centres within 2 cm of the layout's in the palm, ``realized`` style
+    contacts made by the finger on its own stick, ``wrong_stick`` touching fingers that touch the
+    other stick, ``stick_overlap_m`` the deepest stick–stick penetration (≥ 0), ``tip_gap_m`` the
+    distance of the two tips' centres."""
+
+    held: bool
+    realized: int
+    wrong_stick: int
+    stick_overlap_m: float
+    tip_gap_m: float
+
+    def rank(self, n_touching: int) -> tuple:
+        """Sort key, smaller is better: every contact made on its own stick, the sticks not
+        pressed into each other (≤ 1 mm), then the smallest tip gap (the planner's φ = 0: an
+        object wider than it is grasped by closing back towards the rest, which the hand's
+        drive can do; a narrower one needs the tips closed past the rest)."""
+        return (not self.held, n_touching - self.realized + self.wrong_stick, self.stick_overlap_m > 1e-3, self.tip_gap_m)
+
+
+def check_settled_grip(env: HandTaskEnv, style, qpos: np.ndarray, ctrl: np.ndarray, hold_steps: int = 100) -> GripCheck:
+    """``GripCheck`` of the grip ``qpos`` (nq,) held with targets ``ctrl`` (nu,) for
+    ``hold_steps`` control steps."""
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    d.ctrl[:] = ctrl
+    mujoco.mj_forward(m, d)
+    for _ in range(hold_steps * int(round(env.config.scene.ctrl_dt / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+    sticks = [m.geom(f"{s}_capsule").id for s in STICK_NAMES]
+    tips = {m.geom(f"{f}_distal_capsule").id: i for i, f in enumerate(env.info.hand.finger_names)}
+    touching = np.zeros((len(tips), 2), bool)
+    overlap = 0.0
+    for c in d.contact[:d.ncon]:
+        pair = (int(c.geom1), int(c.geom2))
+        if set(pair) == set(sticks):
+            overlap = max(overlap, -float(c.dist))
+        for g, other in (pair, pair[::-1]):
+            if g in tips and other in sticks:
+                touching[tips[g], sticks.index(other)] = True
+    contacts = np.asarray(style.contacts)
+    own = [(f, c - 1) for f, c in enumerate(contacts) if c > 0]
+    ends = []
+    for s in STICK_NAMES:
+        a = int(m.jnt_qposadr[m.joint(f"{s}_free").id])
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, d.qpos[a + 3:a + 7])
+        ends.append(d.qpos[a:a + 3] + env.config.scene.stick_half_length * rot.reshape(3, 3)[:, 0])
+    palm = np.stack([d.sensor(f"{s}_pos").data for s in STICK_NAMES])
+    layout = np.stack([env.layout.centre(k) for k in range(2)])
+    held = bool(np.all(np.isfinite(palm)) and np.max(np.linalg.norm(palm - layout, axis=1)) < 0.02)
+    return GripCheck(held=held, realized=int(sum(touching[f, k] for f, k in own)), wrong_stick=int(sum(touching[f, 1 - k] for f, k in own)),
+                     stick_overlap_m=overlap, tip_gap_m=float(np.linalg.norm(ends[0] - ends[1])))
+
+
+def hold_offsets(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, offsets: np.ndarray, ramp_steps: int = 40,
+                 hold_steps: int = 60) -> np.ndarray:
+    """Final qpos (K, nq) of the grip ``qpos`` (nq,) when the hand's targets ramp from ``ctrl``
+    (nu,) to ``ctrl + offset`` (offsets (K, n_hand) rad, clipped to the action range) over
+    ``ramp_steps`` control steps and hold ``hold_steps`` (native MuJoCo, ``mujoco.rollout``)."""
+    from mujoco import rollout
+
+    m = env.mj_model
+    bound = env.config.action_limit * env.config.action_scale
+    nsub = int(round(env.config.scene.ctrl_dt / m.opt.timestep))
+    steps = (ramp_steps + hold_steps) * nsub
+    ramp = np.minimum(np.arange(1, steps + 1) / (ramp_steps * nsub), 1.0)
+    u = np.repeat(np.asarray(ctrl, np.float64)[None, None], len(offsets), 0).repeat(steps, 1)
+    u[:, :, np.asarray(env.hand_actuators)] += ramp[None, :, None] * np.clip(offsets, -bound, bound)[:, None]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    d.ctrl[:] = ctrl
+    mujoco.mj_forward(m, d)
+    start = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, start, spec)
+    state, _ = rollout.rollout(m, [mujoco.MjData(m) for _ in range(2)], start[None], u)
+    return state[:, -1, 1:1 + m.nq]
+
+
+def stick_tips(env: HandTaskEnv, qpos: np.ndarray) -> np.ndarray:
+    """(..., 2, 3) m: both sticks' tips (world) in qpos (..., nq)."""
+    out = []
+    for name in STICK_NAMES:
+        a = int(env.mj_model.jnt_qposadr[env.mj_model.joint(f"{name}_free").id])
+        w, x, y, z = (qpos[..., a + 3 + i] for i in range(4))
+        axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
+        out.append(qpos[..., a:a + 3] + env.config.scene.stick_half_length * axis)
+    return np.stack(out, axis=-2)
+
+
+def search_drive_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, opening_m: float = 0.03,
+                           search=None, progress: bool = False) -> np.ndarray:
+    """The hand's target offset v (n_hand,) rad that opens the settled grip's tips by
+    ``opening_m`` with the lower tip kept in place: the cross-entropy method
+    (``control.opening.cross_entropy_maximize``, ``search`` an ``OpeningSearch``) on the held
+    targets (``hold_offsets``), score −(|gap increase − opening_m| + lower-tip displacement), m.
+    The maneuvers' search (``search_opening``) is scored on tracking open-close maneuvers under arm
+    motion; on grips whose tips touch it found nothing better than a still hand."""
+    from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
+
+    search = search or OpeningSearch(iterations=10, population=32, elite=6, init_std=0.05)
+    rest = stick_tips(env, hold_offsets(env, qpos, ctrl, np.zeros((1, env.action_size))))[0]
+    gap_rest = np.linalg.norm(rest[0] - rest[1])
+
+    def score(v: np.ndarray) -> np.ndarray:
+        tips = stick_tips(env, hold_offsets(env, qpos, ctrl, v.reshape(-1, v.shape[-1]))).reshape(v.shape[:2] + (2, 3))
+        err = np.abs(np.linalg.norm(tips[..., 0, :] - tips[..., 1, :], axis=-1) - gap_rest - opening_m)
+        err = err + np.linalg.norm(tips[..., 1, :] - rest[1], axis=-1)
+        return -np.where(np.isfinite(err), err, 1.0)
+
+    bound = env.config.action_limit * env.config.action_scale
+    best, _, _, _ = cross_entropy_maximize(score, 1, env.action_size, bound, search,
+                                           "drive direction (−m)" if progress else None)
+    return best[0]
+
+
+def search_close_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, direction: np.ndarray, scale: float,
+                           closing_m: float, search=None, progress: bool = False) -> np.ndarray:
+    """The hand's target change w (n_hand,) rad that closes the sticks opened by the drive
+    ``scale``·``direction`` (targets ramped over 0.6 s, held 0.2 s) by ``closing_m`` in 0.2 s with
+    the lower tip kept in place: cross-entropy search as ``search_drive_direction``, score
+    −(|gap decrease − closing_m| + lower-tip displacement), m."""
+    from mujoco import rollout
+
+    from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
+
+    search = search or OpeningSearch(iterations=16, population=32, elite=6, init_std=0.05)
+    m = env.mj_model
+    hand = np.asarray(env.hand_actuators)
+    bound = env.config.action_limit * env.config.action_scale
+    nsub = int(round(env.config.scene.ctrl_dt / m.opt.timestep))
+    opened = np.clip(scale * np.asarray(direction), -bound, bound)
+    ramp_open = np.minimum(np.arange(1, 80 * nsub + 1) / (60 * nsub), 1.0)
+    u = np.repeat(np.asarray(ctrl, np.float64)[None], len(ramp_open), 0)
+    u[:, hand] += ramp_open[:, None] * opened[None]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    d.ctrl[:] = ctrl
+    mujoco.mj_forward(m, d)
+    start = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, start, spec)
+    datas = [mujoco.MjData(m) for _ in range(2)]
+    state, _ = rollout.rollout(m, datas, start[None], u[None])
+    open_state = state[0, -1]
+    open_tips = stick_tips(env, open_state[1:1 + m.nq])
+    want_gap = np.linalg.norm(open_tips[0] - open_tips[1]) - closing_m
+    ramp = np.minimum(np.arange(1, 60 * nsub + 1) / (20 * nsub), 1.0)
+
+    def score(w: np.ndarray) -> np.ndarray:
+        flat = w.reshape(-1, w.shape[-1])
+        uu = np.repeat(np.asarray(ctrl, np.float64)[None, None], len(flat), 0).repeat(len(ramp), 1)
+        uu[:, :, hand] += np.clip(opened[None, None] + ramp[None, :, None] * flat[:, None], -bound, bound)
+        st, _ = rollout.rollout(m, datas, open_state[None], uu)
+        tips = stick_tips(env, st[:, -1, 1:1 + m.nq])
+        err = np.abs(np.linalg.norm(tips[:, 0] - tips[:, 1], axis=-1) - want_gap) + np.linalg.norm(tips[:, 1] - open_tips[1], axis=-1)
+        return -np.where(np.isfinite(err), err, 1.0).reshape(w.shape[:2])
+
+    best, _, _, _ = cross_entropy_maximize(score, 1, env.action_size, 2 * bound, search,
+                                           "closing direction (−m)" if progress else None)
+    return best[0]
+
+
+def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, direction: np.ndarray, gap0: float,
+                          gap_per_rad: float, scales: np.ndarray = np.linspace(0.0, 3.0, 13)
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The opening the hand's drive s·v produces, measured (``hold_offsets``): φ = (tip gap −
+    gap0)/gap_per_rad (the planner's geometry). Returns (φ (K,) rad, s (K,)) on the monotone
+    branch from s = 0 up to the first s whose opening does not grow or whose sticks leave the
+    hand (> 2 cm), extended below φ = 0 by the first segment's slope (closing past the rest is not
+    measured), and dq/dφ (n_hand,) rad/rad, the hand's settled motion along that branch (least
+    squares through the rest)."""
+    hand = np.asarray(env.base.hand_qadr)
+    q = hold_offsets(env, qpos, ctrl, np.asarray(scales)[:, None] * np.asarray(direction)[None])
+    tips = stick_tips(env, q)
+    phi = (np.linalg.norm(tips[:, 0] - tips[:, 1], axis=-1) - gap0) / gap_per_rad
+    centres = np.stack([q[:, a:a + 3] - qpos[a:a + 3] for a in
+                        (int(env.mj_model.jnt_qposadr[env.mj_model.joint(f"{n}_free").id]) for n in STICK_NAMES)])
+    held = np.max(np.linalg.norm(centres, axis=-1), axis=0) < 0.02
+    keep = 1
+    while keep < len(scales) and held[keep] and np.isfinite(phi[keep]) and phi[keep] > phi[keep - 1] + 1e-4:
+        keep += 1
+    if keep < 2:
+        raise ConfigError(f"the hand's drive does not open the sticks (φ at s = {np.round(scales[:3], 2).tolist()}: "
+                          f"{np.round(phi[:3], 4).tolist()} rad); the grip cannot relocate")
+    phi, s = phi[:keep] - phi[0], np.asarray(scales, np.float64)[:keep]
+    dq = q[:keep, hand] - q[:1, hand]
+    dq_dphi = dq.T @ phi / np.sum(phi ** 2)
+    slope = (s[1] - s[0]) / (phi[1] - phi[0])
+    return np.concatenate([[-1.0], phi]), np.concatenate([[-slope], s]), dq_dphi
+
+
 def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], key: jax.Array,
                episode_len: int | None = None) -> Tasks:
     """The bank from planned trajectories (``planner.tasks.save_tasks`` arrays, leading N, all
@@ -433,7 +642,18 @@ def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.nda
     phi = edge(np.asarray(plans["phi"], np.float64))
     led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
     bound = c.action_limit * c.action_scale
-    drive = np.clip(led[..., None] * grip.direction / grip.phi_scale, -bound, bound)
+    def scale(phi: np.ndarray) -> np.ndarray:
+        return phi / grip.phi_scale if grip.drive_phi is None else np.interp(phi, grip.drive_phi, grip.drive_scale)
+
+    if grip.drive_phi is None and grip.close_direction is None:
+        drive = led[..., None] * grip.direction / grip.phi_scale  # (the maneuvers' drive, as runs before the tables)
+    elif grip.close_direction is None:
+        drive = scale(led)[..., None] * grip.direction
+    else:
+        widest = np.maximum.accumulate(led, axis=1)
+        closing = np.clip((widest - led) / grip.close_span, 0.0, None)
+        drive = scale(widest)[..., None] * grip.direction + closing[..., None] * grip.close_direction
+    drive = np.clip(drive, -bound, bound)
     q_settled = grip.qpos[np.asarray(env.base.hand_qadr)]
     q_hand_ref = q_settled + phi[..., None] * grip.dq_dphi
     hand_vel = np.gradient(phi, dt, axis=1)[..., None] * grip.dq_dphi

@@ -27,26 +27,30 @@ import numpy as np
 
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop.control.ppo import PPOConfig, cpu_budget, make_train, paper_budget
-from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, curriculum, draw_starts,
+from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
+                                         check_settled_grip, search_close_direction, search_drive_direction, curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len)
-from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, stack_grips
+from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, settle_grip, stack_grips
 from mjx_chop.errors import ConfigError, unknown
-from mjx_chop.grip.ik import GripIK
+from mjx_chop.grip.ik import REACHED, GripIK
 from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
-from mjx_chop.planner.plan import Planner, PlannerConfig
+from mjx_chop.planner.plan import PHASES, Planner, PlannerConfig
 from mjx_chop.planner.retime import retime
+from mjx_chop.scene.keyframe import ARM_KEYFRAME
 from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays
 
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
-LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0}
+LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
+                 "grip_candidates": 0, "calibrate_drive": False}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
+GRIP_X_SPREAD = 0.015  # m: the grip candidates' normal spread around the style's default x (uniform draws in the box: 0 of 31 reached)
 CHECKPOINT = "checkpoint.npz"
 
 
@@ -78,6 +82,25 @@ class RelocateRunConfig:
     # (open-loop success 7 of 50, partly by pushing); with 0.03 the lifted object falls out of the
     # sticks (0 of 50; a 3× or 8× stronger closing drive: 1 of 50) — the grasp does not hold it yet.
     carry_height: float = 0.0
+    # The grip's contact positions x (m from each stick's rear end, one per finger): None → the
+    # best of ``grip_candidates`` (the style's default x, then uniform draws in the IK's box) by
+    # how the settled grip holds (``control.relocation.GripCheck.rank``). At the default x the
+    # standard grip settles with the middle finger on the wrong stick and the sticks pressed
+    # 3.4 mm into each other mid-length, tips 29 mm apart: wider than any object of the shape
+    # table, and the hand cannot close them further (notes of issue 12). 0 → the default x.
+    # Measured (open loop, the 50 held-out tasks; notes of issue 12), success and reward/step:
+    # default x + the maneuvers' drive (the shipped setup) 7 / 50, 0.304; default x +
+    # ``calibrate_drive`` 4, 0.070; the chosen grip (candidate 26 of 32: tips 8 mm apart, the
+    # four contacts made) + the maneuvers' drive 4, 0.182; chosen + ``calibrate_drive`` 6, 0.227.
+    grip_x: tuple[float, ...] | None = None
+    grip_candidates: int = 0
+    # The hand's drive measured in the simulator (``search_drive_direction``: a static opening
+    # direction v; ``calibrate_drive_scale``: s(φ) along it; ``search_close_direction``: the
+    # closing direction w, since pulling v back lets the upper stick go). With the chosen grip the
+    # sticks open as planned (40–45 mm tip gap where the plan asks 40) and close 44 → 30–37 mm
+    # where the plan asks 22 (the search reached 22 at the start pose). False: the maneuvers'
+    # direction scaled by φ/φ̄ (it opened the default grip 2–3 mm where the plan asked 18).
+    calibrate_drive: bool = False
     num_epochs: int | None = None  # None: the budget's
     # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest
     curriculum_first_epochs: int = 40
@@ -100,6 +123,10 @@ class RelocateRunConfig:
             raise ConfigError(f"carry_height={self.carry_height} must be ≥ 0 (m)")
         if self.max_joint_speed is not None and not self.max_joint_speed > 0:
             raise ConfigError(f"max_joint_speed={self.max_joint_speed} must be > 0 (rad/s) or None")
+        if self.grip_candidates < 0:
+            raise ConfigError(f"grip_candidates={self.grip_candidates} must be ≥ 0")
+        if self.grip_x is not None and len(self.grip_x) != 5:
+            raise ConfigError(f"grip_x has {len(self.grip_x)} entries; the hand has 5 fingers (one each, m)")
         if not self.opening_init_std > 0:
             raise ConfigError(f"opening_init_std={self.opening_init_std} must be > 0 (rad)")
         if not (self.plan_speed > 0 and self.plan_turn_rate > 0):
@@ -137,6 +164,8 @@ class RelocateRunConfig:
                                   "(what the code does now) can be resumed; pass --overwrite to start over")
         env["object_sizes"] = tuple(env["object_sizes"])
         d["ppo_changes"] = tuple((k, v) for k, v in d.get("ppo_changes", ()))
+        if d.get("grip_x") is not None:
+            d["grip_x"] = tuple(d["grip_x"])
         return cls(env=RelocationConfig(**env), **d)
 
     def planner_config(self) -> PlannerConfig:
@@ -159,6 +188,8 @@ def grip_planner(config: RelocateRunConfig, env: RelocationEnv, grip: Relocation
 def plan_throws(config: RelocateRunConfig, planner: Planner) -> dict[str, np.ndarray]:
     """``config.throw_tasks`` throws of this object to goals beyond reach (``THROW_DISTRIBUTION``),
     the ones that planned (seeded apart from the relocations)."""
+    if config.throw_tasks == 0:
+        return {}
     dist = dataclasses.replace(THROW_DISTRIBUTION, object=(config.env.object_type, tuple(config.env.object_sizes)))
     batch = generate(planner, int(np.ceil(1.5 * config.throw_tasks / 16) * 16), config.seed + 10_000, dist, chunk=16,
                      throw=True)
@@ -185,24 +216,29 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv, integrator=config.env.integrator), press=config.env.press,
         impl=config.env.impl))
     ik = GripIK(tracking.mj_model, tracking.info)
-    x = jnp.asarray(ik.default_x(style))[None]
-    sa = jax.tree.map(lambda a: jnp.stack([a]), ik.style_arrays(style))
-    result = ik.solve_batch(x, sa)
-    q_hand = np.asarray(result.q[0])
-    points = np.asarray(ik.contact_points(x[0], result.theta[0], jax.tree.map(lambda a: a[0], sa)))
-    static = stack_grips([make_grip(tracking, style, q_hand, points)])
+    env = RelocationEnv(config.env)
+    x, q_hand, points, grip_record = choose_grip(config, env, ik, style, progress)
     times["grip_ik_and_settle"] = time.perf_counter() - t
     t = time.perf_counter()
-    search = OpeningSearch(init_std=config.opening_init_std)
-    opening = search_opening(tracking, static, search, progress)
-    times["opening_search"] = time.perf_counter() - t
     phi_scale = float(np.mean([m.max_opening for m in tracking.config.maneuvers]))
+    if config.calibrate_drive:
+        grip = make_relocation_grip(env, style, q_hand, points, np.zeros(env.action_size), np.zeros(env.action_size),
+                                    phi_scale)
+        planner = grip_planner(config, env, grip)
+        v = search_drive_direction(env, grip.qpos, grip.ctrl, progress=progress)
+        phi, scale, dq = calibrate_drive_scale(env, grip.qpos, grip.ctrl, v, planner.geom.gap0, planner.geom.gap_per_rad)
+        grip = dataclasses.replace(grip, direction=v, dq_dphi=dq, drive_phi=phi, drive_scale=scale)
+        opening_record = {"search": "static (search_drive_direction)", "direction_rad": v.tolist(),
+                          "drive_phi_rad": np.round(phi, 5).tolist(), "drive_scale": np.round(scale, 4).tolist()}
+    else:
+        search = OpeningSearch(init_std=config.opening_init_std)
+        opening = search_opening(tracking, stack_grips([make_grip(tracking, style, q_hand, points)]), search, progress)
+        grip = make_relocation_grip(env, style, q_hand, points, opening.dq_dphi[0], opening.direction[0], phi_scale)
+        planner = grip_planner(config, env, grip)
+        opening_record = {"stick_score": float(opening.stick_score[0]), "zero_stick_score": float(opening.zero_stick_score[0]),
+                          "direction_rad": opening.direction[0].tolist(), "phi_scale_rad": phi_scale}
+    times["opening_and_relocation_settle"] = time.perf_counter() - t
     t = time.perf_counter()
-    env = RelocationEnv(config.env)
-    grip = make_relocation_grip(env, style, q_hand, points, opening.dq_dphi[0], opening.direction[0], phi_scale)
-    times["relocation_settle"] = time.perf_counter() - t
-    t = time.perf_counter()
-    planner = grip_planner(config, env, grip)
     dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
     n = config.train_tasks + config.eval_tasks
     # 1.5 × the tasks wanted (some queries do not plan, some do not re-time), in chunks of 32
@@ -212,6 +248,17 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned and re-timed "
                           f"({batch['status_counts']}); ask for fewer tasks")
     times["planning"] = time.perf_counter() - t
+    if config.calibrate_drive:
+        t = time.perf_counter()
+        carrying = np.asarray(plans["phase"]) == PHASES.index("relocate")
+        widest, grasped = float(np.max(plans["phi"])), float(np.median(np.asarray(plans["phi"])[carrying]))
+        span = widest - grasped
+        w = search_close_direction(env, grip.qpos, grip.ctrl, grip.direction,
+                                   float(np.interp(widest, grip.drive_phi, grip.drive_scale)), span * planner.geom.gap_per_rad,
+                                   progress=progress)
+        grip = dataclasses.replace(grip, close_direction=w, close_span=span)
+        opening_record |= {"close_direction_rad": w.tolist(), "close_span_rad": span}
+        times["closing_search"] = time.perf_counter() - t
     t = time.perf_counter()
     throws = plan_throws(config, planner)
     times["throw_planning"] = time.perf_counter() - t
@@ -219,8 +266,48 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     held_out = {k: v[config.train_tasks:n] for k, v in plans.items()}
     return {"env": env, "grip": grip, "train_plans": train, "eval_plans": held_out, "throw_plans": throws, "timings_s": times,
             "planned_share": batch["planned_share"], "status_counts": batch["status_counts"],
-            "opening": {"stick_score": float(opening.stick_score[0]), "zero_stick_score": float(opening.zero_stick_score[0]),
-                        "direction_rad": opening.direction[0].tolist(), "phi_scale_rad": phi_scale}}
+            "opening": opening_record,
+            "grip_choice": grip_record | {"x_m": np.asarray(x).round(5).tolist()}}
+
+
+def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style, progress: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """The grip's contact layout x (5,) m, its IK hand pose (n_hand,) rad and contact points in
+    the palm (5, 3) m, and a record: ``config.grip_x``, the default x (``grip_candidates`` 0), or
+    the best-ranked (``GripCheck.rank``) of the default x and ``grip_candidates − 1`` draws around
+    it (``GRIP_X_SPREAD``, clipped to the IK's box) whose IK reaches every contact (< 1 mm), each
+    settled in the relocation scene."""
+    if config.grip_x is not None:
+        xs = np.asarray(config.grip_x, np.float32)[None]
+    else:
+        default = np.asarray(ik.default_x(style))
+        spread = np.random.default_rng(config.seed).normal(0.0, GRIP_X_SPREAD, (max(config.grip_candidates - 1, 0), 5))
+        xs = np.clip(np.concatenate([default[None], default + spread]), *ik.x_range).astype(np.float32)
+    xs = ik.check_x(style, xs)
+    sa = jax.tree.map(lambda a: jnp.stack([a] * len(xs)), ik.style_arrays(style))
+    result = jax.tree.map(np.asarray, ik.solve_batch(jnp.asarray(xs, jnp.float32), sa))
+    reached = np.max(result.residual, axis=1) < REACHED
+    record: dict[str, Any] = {"candidates": len(xs), "reached": int(reached.sum())}
+    chosen = 0
+    if len(xs) > 1:
+        n_touching = int(np.sum(np.asarray(style.contacts) > 0))
+        ranked = []
+        for i in np.flatnonzero(reached):
+            qpos, ctrl = settle_grip(env, style, result.q[i], np.asarray(ARM_KEYFRAME), env.config.press)
+            ranked.append((check_settled_grip(env, style, qpos, ctrl).rank(n_touching), int(i)))
+        if ranked:
+            chosen = min(ranked)[1]
+            record["checks"] = [{"candidate": i, "dropped": bool(r[0]), "missing_or_wrong": r[1], "overlap_over_1mm": bool(r[2]),
+                                 "tip_gap_m": round(float(r[3]), 5)} for r, i in sorted(ranked)[:5]]
+        if progress:
+            print(f"grip: candidate {chosen} of {len(xs)} ({int(reached.sum())} reach their contacts), x = "
+                  f"{np.round(xs[chosen], 3).tolist()} m", flush=True)
+    record["chosen"] = chosen
+    record["check"] = check_settled_grip(env, style, *settle_grip(env, style, result.q[chosen], np.asarray(ARM_KEYFRAME),
+                                                                   env.config.press))._asdict()
+    pts = np.asarray(ik.contact_points(jnp.asarray(xs[chosen]), jnp.asarray(result.theta[chosen]),
+                                       jax.tree.map(lambda a: a[chosen], sa)))
+    return xs[chosen], result.q[chosen], pts, record
 
 
 SETUP = "setup.npz"
@@ -229,10 +316,10 @@ _GRIP_FIELDS = [f.name for f in dataclasses.fields(RelocationGrip)]
 
 def save_setup(path: str, s: dict[str, Any]) -> None:
     """The setup's arrays (grip, train and held-out plans) and its record, as one npz."""
-    arrays = {f"grip.{k}": np.asarray(getattr(s["grip"], k)) for k in _GRIP_FIELDS}
+    arrays = {f"grip.{k}": np.asarray(getattr(s["grip"], k)) for k in _GRIP_FIELDS if getattr(s["grip"], k) is not None}
     for part in ("train_plans", "eval_plans", "throw_plans"):
         arrays |= {f"{part}.{k}": v for k, v in s.get(part, {}).items()}
-    meta = {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")}
+    meta = {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening", "grip_choice") if k in s}
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays, meta=np.asarray(json.dumps(meta)))
     atomic_write_bytes(path, buf.getvalue())
@@ -246,8 +333,9 @@ def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
     except Exception as exc:
         raise ConfigError(f"{path} cannot be read ({type(exc).__name__}: {exc}); pass --overwrite to start over") from None
     try:
-        grip = RelocationGrip(**{k: (float(arrays[f"grip.{k}"]) if k == "phi_scale" else arrays[f"grip.{k}"])
-                                 for k in _GRIP_FIELDS})
+        optional = ("drive_phi", "drive_scale", "close_direction", "close_span")  # absent from older setups
+        grip = RelocationGrip(**{k: (float(arrays[f"grip.{k}"]) if k in ("phi_scale", "close_span") else arrays[f"grip.{k}"])
+                                 for k in _GRIP_FIELDS if k not in optional or f"grip.{k}" in arrays})
         out = {part: {k.split(".", 1)[1]: v for k, v in arrays.items() if k.startswith(part + ".")}
                for part in ("train_plans", "eval_plans", "throw_plans")}
         meta = json.loads(str(arrays["meta"]))
@@ -389,7 +477,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
               "samples_per_s": history[-1]["env_steps"] / train_s if history else 0.0, "train_wall_s": train_s,
               # setup + open-loop evaluation + training (summed over sessions) + final evaluation
               "total_wall_s": sum(s["timings_s"].values()) + open_loop_s + train_s + time.perf_counter() - t_eval,
-              "session_wall_s": time.perf_counter() - t_start, "setup": {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening")},
+              "session_wall_s": time.perf_counter() - t_start, "setup": {k: s[k] for k in ("timings_s", "planned_share", "status_counts", "opening", "grip_choice") if k in s},
               "history": history, "provenance": origin}
     os.makedirs(results_dir, exist_ok=True)
     write_json(record, os.path.join(results_dir, "eval.json"))
