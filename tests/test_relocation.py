@@ -249,6 +249,14 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     assert os.path.exists(played["gif"]) and played["distance_m"] == straight["policy"]["distance_m"][1]
     with pytest.raises(ConfigError, match="another config"):
         run_relocate(dataclasses.replace(cfg, seed=1), str(a), str(a / "res"), progress=False, make_setup=fake_setup)
+    # a run trained with other PPO settings (a budget default changed since) is refused too
+    import json
+
+    stored = json.loads((a / "config.json").read_text())
+    stored["ppo"]["sigma_start"] = 0.5
+    (a / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match="another config"):
+        run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup)
 
 
 def test_grip_check_and_held_targets_on_the_keyframe_grip(env) -> None:

@@ -394,7 +394,11 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         with open(cfg_path) as f:
             stored = json.load(f)
         try:  # fields added since the run began take the values that reproduce it
-            same = json.loads(json.dumps(RelocateRunConfig.from_dict(stored).to_dict())) == json.loads(json.dumps(config.to_dict()))
+            now = json.loads(json.dumps(config.to_dict()))
+            same = json.loads(json.dumps(RelocateRunConfig.from_dict(stored).to_dict())) == now
+            # the PPO settings the run trained with (the budget is code, not a field: a changed
+            # default would otherwise resume silently); fields PPOConfig gained since are not compared
+            same = same and all(now["ppo"].get(k) == v for k, v in stored.get("ppo", {}).items())
         except (TypeError, KeyError):
             same = False
         if not same:
