@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/mjx-chop demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 models: $(STAMP)
 	$(BIN)/mjx-chop models --export models
