@@ -486,6 +486,19 @@ def check_settled_grip(env: HandTaskEnv, style, qpos: np.ndarray, ctrl: np.ndarr
                      stick_overlap_m=overlap, tip_gap_m=float(np.linalg.norm(ends[0] - ends[1])))
 
 
+def full_state(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+    """The full physics state (``mjSTATE_FULLPHYSICS``, what ``mujoco.rollout`` starts from) at
+    rest at ``qpos`` (nq,) with targets ``ctrl`` (nu,)."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    d.ctrl[:] = ctrl
+    mujoco.mj_forward(m, d)
+    state = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, state, spec)
+    return state
+
+
 def hold_offsets(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, offsets: np.ndarray, ramp_steps: int = 40,
                  hold_steps: int = 60) -> np.ndarray:
     """Final qpos (K, nq) of the grip ``qpos`` (nq,) when the hand's targets ramp from ``ctrl``
@@ -500,13 +513,7 @@ def hold_offsets(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, offsets: 
     ramp = np.minimum(np.arange(1, steps + 1) / (ramp_steps * nsub), 1.0)
     u = np.repeat(np.asarray(ctrl, np.float64)[None, None], len(offsets), 0).repeat(steps, 1)
     u[:, :, np.asarray(env.hand_actuators)] += ramp[None, :, None] * np.clip(offsets, -bound, bound)[:, None]
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    d = mujoco.MjData(m)
-    d.qpos[:] = qpos
-    d.ctrl[:] = ctrl
-    mujoco.mj_forward(m, d)
-    start = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, start, spec)
+    start = full_state(m, qpos, ctrl)
     state, _ = rollout.rollout(m, [mujoco.MjData(m) for _ in range(2)], start[None], u)
     return state[:, -1, 1:1 + m.nq]
 
@@ -567,13 +574,7 @@ def search_close_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
     ramp_open = np.minimum(np.arange(1, 80 * nsub + 1) / (60 * nsub), 1.0)
     u = np.repeat(np.asarray(ctrl, np.float64)[None], len(ramp_open), 0)
     u[:, hand] += ramp_open[:, None] * opened[None]
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    d = mujoco.MjData(m)
-    d.qpos[:] = qpos
-    d.ctrl[:] = ctrl
-    mujoco.mj_forward(m, d)
-    start = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, start, spec)
+    start = full_state(m, qpos, ctrl)
     datas = [mujoco.MjData(m) for _ in range(2)]
     state, _ = rollout.rollout(m, datas, start[None], u[None])
     open_state = state[0, -1]
