@@ -288,23 +288,21 @@ def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style
     result = jax.tree.map(np.asarray, ik.solve_batch(jnp.asarray(xs, jnp.float32), sa))
     reached = np.max(result.residual, axis=1) < REACHED
     record: dict[str, Any] = {"candidates": len(xs), "reached": int(reached.sum())}
-    chosen = 0
+    n_touching = int(np.sum(np.asarray(style.contacts) > 0))
+    candidates = np.flatnonzero(reached) if len(xs) > 1 else [0]
+    checks = {int(i): check_settled_grip(env, style, *settle_grip(env, style, result.q[i], np.asarray(ARM_KEYFRAME),
+                                                                  env.config.press)) for i in candidates}
+    ranked = sorted((c.rank(n_touching), i) for i, c in checks.items())
+    chosen = ranked[0][1] if ranked else 0
     if len(xs) > 1:
-        n_touching = int(np.sum(np.asarray(style.contacts) > 0))
-        ranked = []
-        for i in np.flatnonzero(reached):
-            qpos, ctrl = settle_grip(env, style, result.q[i], np.asarray(ARM_KEYFRAME), env.config.press)
-            ranked.append((check_settled_grip(env, style, qpos, ctrl).rank(n_touching), int(i)))
-        if ranked:
-            chosen = min(ranked)[1]
-            record["checks"] = [{"candidate": i, "dropped": bool(r[0]), "missing_or_wrong": r[1], "overlap_over_1mm": bool(r[2]),
-                                 "tip_gap_m": round(float(r[3]), 5)} for r, i in sorted(ranked)[:5]]
+        record["checks"] = [{"candidate": i, "dropped": bool(r[0]), "missing_or_wrong": r[1], "overlap_over_1mm": bool(r[2]),
+                             "tip_gap_m": round(float(r[3]), 5)} for r, i in ranked[:5]]
         if progress:
             print(f"grip: candidate {chosen} of {len(xs)} ({int(reached.sum())} reach their contacts), x = "
                   f"{np.round(xs[chosen], 3).tolist()} m", flush=True)
     record["chosen"] = chosen
-    record["check"] = check_settled_grip(env, style, *settle_grip(env, style, result.q[chosen], np.asarray(ARM_KEYFRAME),
-                                                                   env.config.press))._asdict()
+    if chosen in checks:
+        record["check"] = checks[chosen]._asdict()
     pts = np.asarray(ik.contact_points(jnp.asarray(xs[chosen]), jnp.asarray(result.theta[chosen]),
                                        jax.tree.map(lambda a: a[chosen], sa)))
     return xs[chosen], result.q[chosen], pts, record
