@@ -382,3 +382,32 @@ def test_carry_height_lifts_the_carried_object(planner, start) -> None:
         heights.append(float(carried.max()) - rest)
     # the floor is 0.03 · 4s(1 − s): 3 cm at the middle (within the barrier's softness)
     assert heights[1] >= 0.025 > heights[0]
+
+
+def test_late_opening_keeps_the_sticks_shut_until_the_end_of_the_approach(planner, start) -> None:
+    """With ``open_s`` the approach holds the sticks' opening, opens them over its last
+    open_s + open_hold_s and holds them open for open_hold_s; without it they open from its start."""
+    import dataclasses
+
+    late = Planner(planner.geom, planner.frame, *planner.params,
+                   dataclasses.replace(planner.config, open_s=0.3, open_hold_s=0.2))
+    query = _query(planner, start)
+    profiles, opened = [], []
+    for p in (planner, late):
+        res = p.plan(query)
+        assert STATUS[int(res.status)] == "ok"
+        tr = res.trajectory
+        phi, phase = np.asarray(tr.phi[:int(tr.n_steps)]), np.asarray(tr.phase[:int(tr.n_steps)])
+        profiles.append(phi[phase == 0])
+        opened.append(float(phi[np.flatnonzero(phase == 1)[0]]))  # the grasp phase starts fully open
+    early, shut = profiles
+    assert opened[0] == pytest.approx(opened[1], abs=1e-6) and len(early) == len(shut)
+    phi_now, phi_open = float(query.stick_phi), opened[0]
+    dt = planner.config.dt
+    n = len(shut)
+    assert n * dt > 1.0  # the test query's approach is long enough for the late opening
+    begin, end = n - int(round(0.5 / dt)), n - int(round(0.2 / dt))
+    assert np.allclose(shut[:begin], phi_now, atol=1e-6)
+    assert np.all(np.diff(shut[begin:end + 1]) >= -1e-7) and shut[end + 1] == pytest.approx(phi_open, abs=1e-4)
+    assert np.allclose(shut[end + 1:], phi_open, atol=1e-4)
+    assert early[n // 3] > phi_now + 0.2 * (phi_open - phi_now)

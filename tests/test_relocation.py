@@ -322,6 +322,17 @@ def test_drive_table_and_closing_drive_in_the_tasks(env) -> None:
             + ((widest - led) / 0.08)[:, None] * w)
     np.testing.assert_allclose(np.asarray(closing.drive)[0, :L], want, atol=1e-6)
     assert np.allclose(np.asarray(closing.drive)[0, L - 1], 2.0 * v + 0.5 * w, atol=1e-6)
+    # the hand reference: the opening branch while opening, then the closing drive's measured hand motion
+    q0 = grip.qpos[np.asarray(env.base.hand_qadr)]
+    np.testing.assert_allclose(np.asarray(closing.q_hand_ref)[0, :L], q0 + phi[:, None] * grip.dq_dphi, atol=1e-5)
+    close_dq = rng.normal(0, 0.01, env.action_size)
+    with_dq = make_tasks(env, dataclasses.replace(grip, **table, close_direction=w, close_span=0.08, close_dq=close_dq),
+                         plans, jax.random.key(0))
+    widest_ref = np.maximum.accumulate(phi)
+    want_ref = q0 + widest_ref[:, None] * grip.dq_dphi + ((widest_ref - phi) / 0.08)[:, None] * close_dq
+    np.testing.assert_allclose(np.asarray(with_dq.q_hand_ref)[0, :L], want_ref, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(with_dq.q_hand_ref)[0, L - 1], q0 + 0.1 * grip.dq_dphi + 0.5 * close_dq, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(with_dq.drive), np.asarray(closing.drive), atol=1e-7)  # the drive is unchanged
 
 
 def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:

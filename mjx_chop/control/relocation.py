@@ -220,6 +220,11 @@ class RelocationGrip:
     # direction the drive is s(max φ so far)·v + c·w, c = (max φ so far − φ)/close_span.
     close_direction: np.ndarray | None = None
     close_span: float = 1.0
+    # The hand's settled displacement (n_hand,) rad that one unit of the closing drive makes
+    # (measured with ``close_direction``): the hand reference while closing is q̃ = settled +
+    # (max φ so far)·dq/dφ + c·close_dq. None: q̃ = settled + φ·dq/dφ, which while closing is the
+    # opening branch run back, 0.27 rad (norm) from the closed hand (notes of issue 12).
+    close_dq: np.ndarray | None = None
 
 
 class RelocationEnv(HandTaskEnv):
@@ -556,11 +561,12 @@ def search_drive_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
 
 
 def search_close_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, direction: np.ndarray, scale: float,
-                           closing_m: float, search=None, progress: bool = False) -> np.ndarray:
+                           closing_m: float, search=None, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The hand's target change w (n_hand,) rad that closes the sticks opened by the drive
     ``scale``·``direction`` (targets ramped over 0.6 s, held 0.2 s) by ``closing_m`` in 0.2 s with
     the lower tip kept in place: cross-entropy search as ``search_drive_direction``, score
-    −(|gap decrease − closing_m| + lower-tip displacement), m."""
+    −(|gap decrease − closing_m| + lower-tip displacement), m. Returns w and the hand's settled
+    displacement (n_hand,) rad from the opened pose that w makes (``RelocationGrip.close_dq``)."""
     from mujoco import rollout
 
     from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
@@ -582,18 +588,21 @@ def search_close_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
     want_gap = np.linalg.norm(open_tips[0] - open_tips[1]) - closing_m
     ramp = np.minimum(np.arange(1, 60 * nsub + 1) / (20 * nsub), 1.0)
 
-    def score(w: np.ndarray) -> np.ndarray:
-        flat = w.reshape(-1, w.shape[-1])
+    def closed(flat: np.ndarray) -> np.ndarray:
         uu = np.repeat(np.asarray(ctrl, np.float64)[None, None], len(flat), 0).repeat(len(ramp), 1)
         uu[:, :, hand] += np.clip(opened[None, None] + ramp[None, :, None] * flat[:, None], -bound, bound)
         st, _ = rollout.rollout(m, datas, open_state[None], uu)
-        tips = stick_tips(env, st[:, -1, 1:1 + m.nq])
+        return st[:, -1, 1:1 + m.nq]
+
+    def score(w: np.ndarray) -> np.ndarray:
+        tips = stick_tips(env, closed(w.reshape(-1, w.shape[-1])))
         err = np.abs(np.linalg.norm(tips[:, 0] - tips[:, 1], axis=-1) - want_gap) + np.linalg.norm(tips[:, 1] - open_tips[1], axis=-1)
         return -np.where(np.isfinite(err), err, 1.0).reshape(w.shape[:2])
 
     best, _, _, _ = cross_entropy_maximize(score, 1, env.action_size, 2 * bound, search,
                                            "closing direction (−m)" if progress else None)
-    return best[0]
+    hand_q = np.asarray(env.base.hand_qadr)
+    return best[0], closed(best[:1])[0, hand_q] - open_state[1:1 + m.nq][hand_q]
 
 
 def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, direction: np.ndarray, gap0: float,
@@ -646,18 +655,25 @@ def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.nda
     def scale(phi: np.ndarray) -> np.ndarray:
         return phi / grip.phi_scale if grip.drive_phi is None else np.interp(phi, grip.drive_phi, grip.drive_scale)
 
+    def widest_and_closing(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        widest = np.maximum.accumulate(phi, axis=1)
+        return widest, np.clip((widest - phi) / grip.close_span, 0.0, None)
+
     if grip.drive_phi is None and grip.close_direction is None:
         drive = led[..., None] * grip.direction / grip.phi_scale  # (the maneuvers' drive, as runs before the tables)
     elif grip.close_direction is None:
         drive = scale(led)[..., None] * grip.direction
     else:
-        widest = np.maximum.accumulate(led, axis=1)
-        closing = np.clip((widest - led) / grip.close_span, 0.0, None)
+        widest, closing = widest_and_closing(led)
         drive = scale(widest)[..., None] * grip.direction + closing[..., None] * grip.close_direction
     drive = np.clip(drive, -bound, bound)
     q_settled = grip.qpos[np.asarray(env.base.hand_qadr)]
-    q_hand_ref = q_settled + phi[..., None] * grip.dq_dphi
-    hand_vel = np.gradient(phi, dt, axis=1)[..., None] * grip.dq_dphi
+    if grip.close_direction is not None and grip.close_dq is not None:
+        widest, closing = widest_and_closing(phi)
+        q_hand_ref = q_settled + widest[..., None] * grip.dq_dphi + closing[..., None] * grip.close_dq
+    else:
+        q_hand_ref = q_settled + phi[..., None] * grip.dq_dphi
+    hand_vel = np.gradient(q_hand_ref, dt, axis=1)
     stick_pos, stick_quat = edge(np.asarray(plans["stick_pos"])), edge(np.asarray(plans["stick_quat"]))
     object_pos, object_quat = edge(np.asarray(plans["object_pos"])), edge(np.asarray(plans["object_quat"]))
     stick_vel = np.concatenate([np.gradient(stick_pos, dt, axis=1),

@@ -45,7 +45,7 @@ from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generat
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
-                 "grip_candidates": 0, "calibrate_drive": False}
+                 "grip_candidates": 0, "calibrate_drive": False, "open_s": None}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
@@ -101,6 +101,10 @@ class RelocateRunConfig:
     # where the plan asks 22 (the search reached 22 at the start pose). False: the maneuvers'
     # direction scaled by φ/φ̄ (it opened the default grip 2–3 mm where the plan asked 18).
     calibrate_drive: bool = False
+    # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
+    # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
+    # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
+    open_s: float | None = None
     num_epochs: int | None = None  # None: the budget's
     # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest
     curriculum_first_epochs: int = 40
@@ -127,6 +131,8 @@ class RelocateRunConfig:
             raise ConfigError(f"grip_candidates={self.grip_candidates} must be ≥ 0")
         if self.grip_x is not None and len(self.grip_x) != 5:
             raise ConfigError(f"grip_x has {len(self.grip_x)} entries; the hand has 5 fingers (one each, m)")
+        if self.open_s is not None and not self.open_s > 0:
+            raise ConfigError(f"open_s={self.open_s} must be > 0 (s) or None")
         if not self.opening_init_std > 0:
             raise ConfigError(f"opening_init_std={self.opening_init_std} must be > 0 (rad)")
         if not (self.plan_speed > 0 and self.plan_turn_rate > 0):
@@ -170,7 +176,7 @@ class RelocateRunConfig:
 
     def planner_config(self) -> PlannerConfig:
         return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps,
-                             carry_height=self.carry_height)
+                             carry_height=self.carry_height, open_s=self.open_s)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -253,11 +259,11 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         carrying = np.asarray(plans["phase"]) == PHASES.index("relocate")
         widest, grasped = float(np.max(plans["phi"])), float(np.median(np.asarray(plans["phi"])[carrying]))
         span = widest - grasped
-        w = search_close_direction(env, grip.qpos, grip.ctrl, grip.direction,
-                                   float(np.interp(widest, grip.drive_phi, grip.drive_scale)), span * planner.geom.gap_per_rad,
-                                   progress=progress)
-        grip = dataclasses.replace(grip, close_direction=w, close_span=span)
-        opening_record |= {"close_direction_rad": w.tolist(), "close_span_rad": span}
+        w, close_dq = search_close_direction(env, grip.qpos, grip.ctrl, grip.direction,
+                                             float(np.interp(widest, grip.drive_phi, grip.drive_scale)),
+                                             span * planner.geom.gap_per_rad, progress=progress)
+        grip = dataclasses.replace(grip, close_direction=w, close_span=span, close_dq=close_dq)
+        opening_record |= {"close_direction_rad": w.tolist(), "close_span_rad": span, "close_dq_rad": close_dq.tolist()}
         times["closing_search"] = time.perf_counter() - t
     t = time.perf_counter()
     throws = plan_throws(config, planner)
@@ -331,7 +337,7 @@ def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
     except Exception as exc:
         raise ConfigError(f"{path} cannot be read ({type(exc).__name__}: {exc}); pass --overwrite to start over") from None
     try:
-        optional = ("drive_phi", "drive_scale", "close_direction", "close_span")  # absent from older setups
+        optional = ("drive_phi", "drive_scale", "close_direction", "close_span", "close_dq")  # absent from older setups
         grip = RelocationGrip(**{k: (float(arrays[f"grip.{k}"]) if k in ("phi_scale", "close_span") else arrays[f"grip.{k}"])
                                  for k in _GRIP_FIELDS if k not in optional or f"grip.{k}" in arrays})
         out = {part: {k.split(".", 1)[1]: v for k, v in arrays.items() if k.startswith(part + ".")}

@@ -64,6 +64,13 @@ class PlannerConfig:
     close_s: float = 0.2
     release_s: float = 0.3
     open_extra: float = 0.08  # rad of opening beyond the object's width while approaching/releasing
+    # s: the approach keeps the sticks' opening until late and opens them over open_s, done
+    # open_hold_s before it ends (an approach too short for both opens by the middle of it);
+    # None: the opening spreads over the whole approach. The approach path is checked with the
+    # sticks open all along. A held grip opened slowly over a 4-s approach did not close again
+    # (tips 41 mm apart where the plan asked 20), one opened over 0.6 s did (20 mm; notes of issue 12).
+    open_s: float | None = None
+    open_hold_s: float = 0.4
     squeeze: float = 0.01  # rad closed beyond touching (the tracker presses)
     dt: float = 0.01  # s, 100 Hz
     max_steps: int = 600  # fixed trajectory length (6 s); longer plans are refused
@@ -315,6 +322,16 @@ class Planner:
                 "release_pos": release_pos, "windup_pos": pivot + back @ (release_pos - pivot),
                 "windup_quat": quat_mul(mat_to_quat(back), release_quat)}
 
+    def _opening_progress(self, local: jax.Array, approach_s: jax.Array) -> jax.Array:
+        """(L,) in [0, 1]: how far the sticks have opened at ``local`` s into an approach of
+        ``approach_s`` s (``PlannerConfig.open_s``, ``open_hold_s``)."""
+        cfg = self.config
+        if cfg.open_s is None:
+            return jnp.clip(local / jnp.maximum(approach_s, 1e-9), 0.0, 1.0)
+        end = jnp.maximum(approach_s - cfg.open_hold_s, 0.5 * approach_s)
+        begin = jnp.maximum(end - cfg.open_s, 0.0)
+        return jnp.clip((local - begin) / jnp.maximum(end - begin, 1e-9), 0.0, 1.0)
+
     def select(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
         """Stage 1: grasp selection and the two path problems (approach, relocate)."""
         cfg = self.config
@@ -432,7 +449,7 @@ class Planner:
         lower_quat = by_phase(q_app, q_grasp, q_rel, q_throw, q_grasp)
         phi_now = query.stick_phi
         phi = jnp.select([phase == 0, phase == 1, phase == 4],
-                         [phi_now + (phi_open - phi_now) * _smooth(u), phi_open + (phi_grasp - phi_open) * _smooth(u),
+                         [phi_now + (phi_open - phi_now) * _smooth(self._opening_progress(local, durations[0])), phi_open + (phi_grasp - phi_open) * _smooth(u),
                           phi_grasp + (phi_open - phi_grasp) * _smooth(jnp.clip(local / cfg.release_s, 0.0, 1.0))],
                          phi_grasp)
         stick_pos, stick_quat = self.kin.sticks(lower_pos, lower_quat, phi)
