@@ -203,13 +203,14 @@ def test_refusals(env) -> None:
     # a run folder written before the integrator, armature and re-timing fields existed is read
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
-    for k in ("opening_init_std", "max_joint_speed", "carry_height"):
+    for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s"):
         old.pop(k)
-    for k in ("integrator", "object_armature"):
+    for k in ("integrator", "object_armature", "arm_action_scale"):
         old["env"].pop(k)
     legacy = RelocateRunConfig.from_dict(old)
     assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
             legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
+    assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
     # a removed option reads when it held its no-op value, and is refused otherwise
     removed = RelocateRunConfig().to_dict()
@@ -345,7 +346,7 @@ def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:
 
     style = parse_style("standard")
     ik = GripIK(TrackingEnv(TrackingConfig()).mj_model, env.info)
-    x0, _, _, rec0 = choose_grip(RelocateRunConfig(), env, ik, style)
+    x0, _, _, rec0 = choose_grip(RelocateRunConfig(grip_candidates=0), env, ik, style)
     np.testing.assert_allclose(x0, ik.default_x(style), atol=1e-6)
     assert rec0["candidates"] == 1 and rec0["chosen"] == 0
     x3, q3, pts, rec3 = choose_grip(RelocateRunConfig(grip_candidates=3), env, ik, style)
@@ -358,3 +359,26 @@ def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:
     np.testing.assert_allclose(xg, given, atol=1e-6)
     with pytest.raises(ConfigError, match="grip_x has 2"):
         RelocateRunConfig(grip_x=(0.1, 0.1)).validate()
+
+
+def test_arm_actions_move_the_arm_targets_by_their_own_scale(env, tasks) -> None:
+    """With ``arm_action_scale`` the policy's last 7 actions shift the arm's servo targets
+    (filtered, ``arm_action_scale`` rad per unit), the first n_hand the hand's as before; zero
+    action gives the hand-only env's targets."""
+    arm_env = RelocationEnv(dataclasses.replace(env.config, arm_action_scale=0.01))
+    assert arm_env.action_size == env.action_size + 7 and arm_env.n_hand == env.action_size
+    s0, s1 = env.reset(jax.random.key(0), tasks, 0), arm_env.reset(jax.random.key(0), tasks, 0)
+    assert s1.obs.shape[-1] == s0.obs.shape[-1] + 7 == arm_env.observation_size
+    task, t = s1.info["task"], s1.info["t"] + 1
+    zero = arm_env.filtered_delta(jnp.zeros(arm_env.action_size), s1.info["delta"])
+    np.testing.assert_allclose(arm_env.ctrl(zero, tasks, task, t), env.ctrl(zero[:env.n_hand], tasks, task, t), atol=1e-7)
+    action = jnp.zeros(arm_env.action_size).at[env.n_hand + 2].set(3.0).at[0].set(1.0)
+    delta = arm_env.filtered_delta(action, s1.info["delta"])
+    moved = np.asarray(arm_env.ctrl(delta, tasks, task, t) - arm_env.ctrl(zero, tasks, task, t))
+    alpha = env.config.action_filter
+    want = np.zeros_like(moved)
+    want[env.arm_actuators[2]] = alpha * 3.0 * 0.01
+    want[env.hand_actuators[0]] = alpha * 1.0 * env.config.action_scale
+    np.testing.assert_allclose(moved, want, atol=1e-6)
+    with pytest.raises(ConfigError, match="arm_action_scale"):
+        RelocationConfig(arm_action_scale=-0.01).validate()

@@ -90,6 +90,9 @@ class RelocationConfig:
     action_scale: float = 0.05  # rad of δq per unit action (as the grip maneuvers)
     action_limit: float = 7.0
     action_filter: float = 0.1
+    # rad of arm servo target per unit action: > 0 gives the policy the arm's 7 targets too, after
+    # the hand's (the paper's δq covers "the whole hand-and-arm structure", §4); 0: the hand only.
+    arm_action_scale: float = 0.0
     reward_scales: dict[str, float] = dataclasses.field(default_factory=lambda: dict(REWARD_SCALES))
     lost_grip_distance: float = 0.04  # m, a stick centre from its planned place in the palm
     lost_grip_angle: float = 0.5  # rad, a stick axis from its planned direction in the palm
@@ -125,6 +128,8 @@ class RelocationConfig:
             raise out_of_range("start_at_zero", self.start_at_zero, 0.0, 1.0)
         if not 0.0 < self.action_filter <= 1.0:
             raise ConfigError(f"action_filter={self.action_filter!r} is out of range; allowed: (0, 1] (1 = no filter)")
+        if not self.arm_action_scale >= 0:
+            raise ConfigError(f"arm_action_scale={self.arm_action_scale!r} must be ≥ 0 (rad per unit action; 0: hand only)")
         if set(self.reward_scales) != set(REWARD_SCALES):
             raise ConfigError(f"reward_scales has terms {sorted(self.reward_scales)}; allowed: exactly {sorted(REWARD_SCALES)}")
         for k, v in self.reward_scales.items():
@@ -247,6 +252,15 @@ class RelocationEnv(HandTaskEnv):
         kp = np.asarray(m.actuator_gainprm[self.arm_actuators, 0])
         kv = -np.asarray(m.actuator_biasprm[self.arm_actuators, 2])
         self.arm_lag_s = kv / kp  # (7,) s: a damped position servo's lag behind a ramp
+        self.arm_actions = config.arm_action_scale > 0
+        if self.arm_actions:  # δq = (hand (n_hand,), arm (7,)), each part with its own scale
+            scale = np.concatenate([np.full(self.n_hand, config.action_scale), np.full(7, config.arm_action_scale)])
+            self._action = (scale.astype(np.float32), config.action_limit, config.action_filter)
+
+    @property
+    def action_size(self) -> int:
+        """The hand's targets, then (``arm_action_scale`` > 0) the arm's."""
+        return self.n_hand + (7 if self.arm_actions else 0)
 
     # ------------------------------------------------------------------ world-frame reads
     def stick_world(self, p) -> tuple[jax.Array, jax.Array]:
@@ -318,16 +332,18 @@ class RelocationEnv(HandTaskEnv):
         parts.append(quat_mul(jnp.broadcast_to(palm_quat_inv, oq.shape), oq).reshape(-1))
         parts.append((self._at(tasks.q_hand_ref, task, future) - p.qpos[self.base.hand_qadr]).reshape(-1))
         parts.append((self._at(tasks.arm_q, task, future) - p.qpos[self.arm_qadr]).reshape(-1))
-        parts.append(delta / c.action_scale)
+        parts.append(delta / self._action[0])
         parts.append(jax.nn.one_hot(self._at(tasks.phase, task, t), len(PHASES)))
         parts.append(jnp.reshape(t / tasks.n_steps[task], (1,)))
         return jnp.concatenate(parts).astype(jnp.float32)
 
     def ctrl(self, delta: jax.Array, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
-        """PD targets (nu,) rad at step t: the arm's planned targets, the hand's pressed pose plus
-        the drive plus δq, clipped to the ranges."""
-        target = tasks.ctrl_base.at[self.arm_actuators].set(self._at(tasks.arm_target, task, t))
-        target = target.at[self.hand_actuators].add(self._at(tasks.drive, task, t) + delta)
+        """PD targets (nu,) rad at step t: the arm's planned targets (plus the arm part of δq),
+        the hand's pressed pose plus the drive plus the hand part of δq, clipped to the ranges."""
+        h = self.n_hand
+        arm = self._at(tasks.arm_target, task, t) + (delta[h:] if self.arm_actions else 0.0)
+        target = tasks.ctrl_base.at[self.arm_actuators].set(arm)
+        target = target.at[self.hand_actuators].add(self._at(tasks.drive, task, t) + delta[:h])
         return jnp.clip(target, self.base.ctrl_lo, self.base.ctrl_hi)
 
     def planned_qpos(self, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
@@ -398,7 +414,7 @@ class RelocationEnv(HandTaskEnv):
 # ---------------------------------------------------------------------------------- host side
 def placeholder_tasks(env: RelocationEnv, n: int = 1, length: int = 8) -> Tasks:
     """Zeros of the right shapes (for shapes and tests)."""
-    m, f, h, s = env.mj_model, env.n_fingers, env.action_size, env.config.n_starts
+    m, f, h, s = env.mj_model, env.n_fingers, env.n_hand, env.config.n_starts
     z = jnp.zeros
     return Tasks(arm_q=z((n, length, 7)), arm_target=z((n, length, 7)), arm_vel=z((n, length, 7)),
                  stick_pos=z((n, length, 2, 3)), stick_quat=z((n, length, 2, 4)).at[..., 0].set(1.0),
@@ -545,7 +561,7 @@ def search_drive_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
     from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
 
     search = search or OpeningSearch(iterations=10, population=32, elite=6, init_std=0.05)
-    rest = stick_tips(env, hold_offsets(env, qpos, ctrl, np.zeros((1, env.action_size))))[0]
+    rest = stick_tips(env, hold_offsets(env, qpos, ctrl, np.zeros((1, env.n_hand))))[0]
     gap_rest = np.linalg.norm(rest[0] - rest[1])
 
     def score(v: np.ndarray) -> np.ndarray:
@@ -555,7 +571,7 @@ def search_drive_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
         return -np.where(np.isfinite(err), err, 1.0)
 
     bound = env.config.action_limit * env.config.action_scale
-    best, _, _, _ = cross_entropy_maximize(score, 1, env.action_size, bound, search,
+    best, _, _, _ = cross_entropy_maximize(score, 1, env.n_hand, bound, search,
                                            "drive direction (−m)" if progress else None)
     return best[0]
 
@@ -599,7 +615,7 @@ def search_close_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
         err = np.abs(np.linalg.norm(tips[:, 0] - tips[:, 1], axis=-1) - want_gap) + np.linalg.norm(tips[:, 1] - open_tips[1], axis=-1)
         return -np.where(np.isfinite(err), err, 1.0).reshape(w.shape[:2])
 
-    best, _, _, _ = cross_entropy_maximize(score, 1, env.action_size, 2 * bound, search,
+    best, _, _, _ = cross_entropy_maximize(score, 1, env.n_hand, 2 * bound, search,
                                            "closing direction (−m)" if progress else None)
     hand_q = np.asarray(env.base.hand_qadr)
     return best[0], closed(best[:1])[0, hand_q] - open_state[1:1 + m.nq][hand_q]

@@ -181,6 +181,11 @@ class HandTaskEnv:
         return self._spec
 
     @property
+    def n_hand(self) -> int:
+        """Hand actuators (the hand's PD targets the drives and searches move)."""
+        return len(self.hand_actuators)
+
+    @property
     def action_size(self) -> int:
         return len(self.hand_actuators)
 

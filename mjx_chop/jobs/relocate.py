@@ -46,7 +46,7 @@ BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None}
-LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0}
+LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
@@ -65,7 +65,10 @@ class RelocateRunConfig:
     train_tasks: int = 64
     eval_tasks: int = 50
     throw_tasks: int = 10  # held-out throws (paper §7.2.2: lands within 5 cm)
-    env: RelocationConfig = RelocationConfig()
+    # the policy also moves the arm's targets (0.01 rad per unit action, σ 0.2 → ~1 mm at the
+    # tips): the open-loop plan leaves the lower tip 5–12 mm from its plan at the grasp, 8 mm of
+    # it in the hand, which the fingers alone cannot move (notes of issue 12)
+    env: RelocationConfig = RelocationConfig(arm_action_scale=0.01)
     plan_speed: float = 0.1  # m/s
     plan_turn_rate: float = 0.5  # rad/s
     plan_max_steps: int = 1200  # 12 s
@@ -93,18 +96,18 @@ class RelocateRunConfig:
     # ``calibrate_drive`` 4, 0.070; the chosen grip (candidate 26 of 32: tips 8 mm apart, the
     # four contacts made) + the maneuvers' drive 4, 0.182; chosen + ``calibrate_drive`` 6, 0.227.
     grip_x: tuple[float, ...] | None = None
-    grip_candidates: int = 0
+    grip_candidates: int = 32
     # The hand's drive measured in the simulator (``search_drive_direction``: a static opening
     # direction v; ``calibrate_drive_scale``: s(φ) along it; ``search_close_direction``: the
     # closing direction w, since pulling v back lets the upper stick go). With the chosen grip the
     # sticks open as planned (40–45 mm tip gap where the plan asks 40) and close 44 → 30–37 mm
     # where the plan asks 22 (the search reached 22 at the start pose). False: the maneuvers'
     # direction scaled by φ/φ̄ (it opened the default grip 2–3 mm where the plan asked 18).
-    calibrate_drive: bool = False
+    calibrate_drive: bool = True
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
     # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
-    open_s: float | None = None
+    open_s: float | None = 0.6
     num_epochs: int | None = None  # None: the budget's
     # curriculum (epochs): first length for first_epochs, then +step every `every`, up to longest
     curriculum_first_epochs: int = 40
@@ -228,7 +231,7 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     t = time.perf_counter()
     phi_scale = float(np.mean([m.max_opening for m in tracking.config.maneuvers]))
     if config.calibrate_drive:
-        grip = make_relocation_grip(env, style, q_hand, points, np.zeros(env.action_size), np.zeros(env.action_size),
+        grip = make_relocation_grip(env, style, q_hand, points, np.zeros(env.n_hand), np.zeros(env.n_hand),
                                     phi_scale)
         planner = grip_planner(config, env, grip)
         v = search_drive_direction(env, grip.qpos, grip.ctrl, progress=progress)
