@@ -450,7 +450,7 @@ def cmd_relocate(args: argparse.Namespace) -> int:
     out = args.out or os.path.join("runs", "relocate", args.style)
     results = args.results or os.path.join(RESULTS_DIR, "relocate", args.style)
     rec = relocate.run_relocate(cfg, out, results, overwrite=args.overwrite, command=_command(),
-                                stop_after=args.stop_after)
+                                stop_after=args.stop_after, sequences=args.sequences)
     if "policy_success" in rec:
         print(f"success on {rec['tasks']} held-out tasks: policy {rec['policy_success']:.2f}, open-loop plan "
               f"{rec['open_loop_success']:.2f} ({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); "
@@ -616,6 +616,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", default=None, help="results folder (default experiments/results/relocate/STYLE)")
     s.add_argument("--overwrite", action="store_true", help="start over instead of resuming")
     s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
+    s.add_argument("--sequences", type=int, default=20,
+                   help="consecutive-relocation sequences of 8 evaluated, replanned from the simulation (default 20; 0: none)")
     s.set_defaults(fn=cmd_relocate)
     s = sub.add_parser("play", help="render a relocation run's policy on one held-out task")
     s.add_argument("run", help="run folder of `mjx-chop relocate` (e.g. runs/relocate/standard)")

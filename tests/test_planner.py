@@ -411,3 +411,29 @@ def test_late_opening_keeps_the_sticks_shut_until_the_end_of_the_approach(planne
     assert np.all(np.diff(shut[begin:end + 1]) >= -1e-7) and shut[end + 1] == pytest.approx(phi_open, abs=1e-4)
     assert np.allclose(shut[end + 1:], phi_open, atol=1e-4)
     assert early[n // 3] > phi_now + 0.2 * (phi_open - phi_now)
+
+
+def test_sequence_queries_start_where_the_arm_is(planner, start) -> None:
+    """A sequence's next query puts the lower stick where the grip frame holds it at the given
+    arm angles (at the keyframe arm: the planner's start state), the object and goal at its resting
+    height, and draws goals at least ``min_move`` from the object."""
+    import jax.numpy as jnp
+
+    from mjx_chop.planner.grasp import rest_height
+    from mjx_chop.planner.tasks import TaskDistribution, sequence_queries, targets_away
+
+    pos, quat, q = start
+    shape = make_shape("box", (0.015, 0.015, 0.015))
+    xy = jnp.array([[0.05, 0.01], [0.06, 0.02], [0.0, 0.0]])
+    goals = targets_away(jax.random.key(3), xy, TaskDistribution())
+    assert np.all(np.linalg.norm(np.asarray(goals) - np.asarray(xy), axis=-1) >= TaskDistribution().min_move)
+    arm = jnp.stack([q, q, q.at[0].add(0.2)])
+    qs = sequence_queries(planner, shape, xy, jnp.array([0.1, -0.2, 0.0]), goals, arm, jnp.array([0.0, 0.1, 0.2]))
+    np.testing.assert_allclose(np.asarray(qs.stick_pos[0]), np.asarray(pos), atol=1e-6)
+    assert abs(float(jnp.dot(qs.stick_quat[0], quat))) == pytest.approx(1.0, abs=1e-6)
+    assert float(jnp.linalg.norm(qs.stick_pos[2] - qs.stick_pos[0])) > 0.01  # another arm pose moves the stick
+    h = float(rest_height(shape))
+    np.testing.assert_allclose(np.asarray(qs.object_pos[:, 2]), h, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(qs.target_pos[:, :2]), np.asarray(goals), atol=1e-7)
+    np.testing.assert_allclose(np.asarray(qs.stick_phi), [0.0, 0.1, 0.2], atol=1e-7)
+    assert qs.obstacles.centres.shape == (3, 0, 3)

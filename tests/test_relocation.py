@@ -238,10 +238,10 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     cfg = RelocateRunConfig(train_tasks=2, eval_tasks=2, throw_tasks=0, env=env.config, ppo_changes=tiny, curriculum_first_epochs=1,
                             curriculum_every=1, curriculum_step=10, curriculum_longest=300)
     a, b = tmp_path / "a", tmp_path / "b"
-    assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup) == \
+    assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup, sequences=0) == \
         {"stopped_after_calls": 1}
-    resumed = run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup)
-    straight = run_relocate(cfg, str(b), str(b / "res"), progress=False, make_setup=fake_setup)
+    resumed = run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    straight = run_relocate(cfg, str(b), str(b / "res"), progress=False, make_setup=fake_setup, sequences=0)
     assert [r["reward_per_step"] for r in resumed["history"]] == [r["reward_per_step"] for r in straight["history"]]
     assert [r["episode_len"] for r in straight["history"]] == [100, 110]
     assert resumed["policy"]["reward_per_step"] == straight["policy"]["reward_per_step"]
@@ -382,3 +382,24 @@ def test_arm_actions_move_the_arm_targets_by_their_own_scale(env, tasks) -> None
     np.testing.assert_allclose(moved, want, atol=1e-6)
     with pytest.raises(ConfigError, match="arm_action_scale"):
         RelocationConfig(arm_action_scale=-0.01).validate()
+
+
+def test_reset_to_a_given_state_continues_the_physics(env, tasks) -> None:
+    """``reset_to`` starts a task's first step from a given physics state: from the plan's own
+    first state it is ``reset``'s start, and ``play_tasks`` with those states as ``initial``
+    plays exactly what it plays without; a given velocity is kept."""
+    from mjx_chop.control.relocation import play_tasks
+
+    bank = dataclasses.replace(tasks, start_task=jnp.arange(2, dtype=jnp.int32), start_t=jnp.zeros(2, jnp.int32))
+    ref = env.reset(jax.random.key(0), bank, 1)
+    qpos, qvel = env.planned_qpos(bank, 1, 0), env.planned_qvel(bank, 1, 0)
+    mine = env.reset_to(bank, jnp.asarray(1, jnp.int32), qpos, qvel)
+    np.testing.assert_allclose(np.asarray(mine.obs), np.asarray(ref.obs), atol=1e-7)
+    np.testing.assert_allclose(np.asarray(mine.pipeline_state.qvel), np.asarray(ref.pipeline_state.qvel), atol=1e-7)
+    moving = env.reset_to(bank, jnp.asarray(1, jnp.int32), qpos, qvel.at[0].set(0.3))
+    assert float(moving.pipeline_state.qvel[0]) == pytest.approx(0.3)
+    initial = (jax.vmap(env.planned_qpos, in_axes=(None, 0, None))(bank, jnp.arange(2), 0),
+               jax.vmap(env.planned_qvel, in_axes=(None, 0, None))(bank, jnp.arange(2), 0))
+    a, b = play_tasks(env, tasks, None, 6), play_tasks(env, tasks, None, 6, initial=initial)
+    np.testing.assert_allclose(np.asarray(a["qpos"]), np.asarray(b["qpos"]), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(a["final_qvel"]), np.asarray(b["final_qvel"]), atol=1e-9)

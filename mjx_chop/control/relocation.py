@@ -375,9 +375,18 @@ class RelocationEnv(HandTaskEnv):
             start = jax.random.randint(key, (), 0, tasks.start_task.shape[0])
         task = tasks.start_task[start]
         t = tasks.start_t[start]
-        qpos = self.planned_qpos(tasks, task, t)
+        return self._start(tasks, task, t, start, self.planned_qpos(tasks, task, t), self.planned_qvel(tasks, task, t), params)
+
+    def reset_to(self, tasks: Tasks, task: jax.Array, qpos: jax.Array, qvel: jax.Array,
+                 params: PhysicsParams | None = None) -> State:
+        """Task ``task`` from its first step with the physics at ``qpos`` (nq,), ``qvel`` (nv,)
+        (a simulated state, e.g. where the previous relocation of a sequence ended). Pure."""
+        return self._start(tasks, task, jnp.zeros((), jnp.int32), task, qpos, qvel, params)
+
+    def _start(self, tasks: Tasks, task: jax.Array, t: jax.Array, start: jax.Array, qpos: jax.Array, qvel: jax.Array,
+               params: PhysicsParams | None) -> State:
         delta = jnp.zeros(self.action_size)
-        physics = self.base.backend.init(qpos, self.planned_qvel(tasks, task, t), self.ctrl(delta, tasks, task, t), params)
+        physics = self.base.backend.init(qpos, qvel, self.ctrl(delta, tasks, task, t), params)
         terms = self._terms(physics, tasks, task, t)
         d = terms.pop("_d")
         zero = jnp.zeros(())
@@ -758,15 +767,21 @@ def curriculum(epoch: int, first_len: int, first_epochs: int, every: int, step: 
 
 
 # ---------------------------------------------------------------------------------- evaluation
-def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: PhysicsParams | None = None):
+def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: PhysicsParams | None = None,
+               initial: tuple[jax.Array, jax.Array] | None = None):
     """Every task of the bank from its start (t = 0) for ``steps`` control steps, without resets
     (the physics runs on after a lost grip: the evaluation looks where the object ends).
     ``policy``: obs (N, obs) → action (N, act), or None for the open-loop plan (zero action).
-    Returns per step (steps, N): object centre (…, 3), speed, reward, done; and qpos (steps, N, nq)."""
+    ``initial``: (qpos (N, nq), qvel (N, nv)) to start from instead of each plan's first state.
+    Returns per step (steps, N): object centre (…, 3), speed, reward, done; qpos (steps, N, nq);
+    and ``final_qvel`` (N, nv)."""
     n = tasks.n_tasks
     bank = dataclasses.replace(tasks, start_task=jnp.arange(n, dtype=jnp.int32), start_t=jnp.zeros(n, jnp.int32),
                                episode_len=jnp.asarray(10 ** 6, jnp.int32))
-    start = jax.vmap(env.reset, in_axes=(None, None, 0, None))(jax.random.key(0), bank, jnp.arange(n), params)
+    if initial is None:
+        start = jax.vmap(env.reset, in_axes=(None, None, 0, None))(jax.random.key(0), bank, jnp.arange(n), params)
+    else:
+        start = jax.vmap(env.reset_to, in_axes=(None, 0, 0, 0, None))(bank, jnp.arange(n), initial[0], initial[1], params)
     step = jax.vmap(env.step, in_axes=(0, 0, None, None))
 
     def body(s, _):
@@ -775,8 +790,9 @@ def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: Phy
         pos, _, vel = jax.vmap(env.object_world)(nxt.pipeline_state)
         return nxt, (pos, jnp.linalg.norm(vel, axis=-1), nxt.reward, nxt.done, nxt.pipeline_state.qpos)
 
-    _, (pos, speed, reward, done, qpos) = jax.lax.scan(body, start, None, length=steps)
-    return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos}
+    last, (pos, speed, reward, done, qpos) = jax.lax.scan(body, start, None, length=steps)
+    return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos,
+            "final_qvel": last.pipeline_state.qvel}
 
 
 def judge(env: RelocationEnv, tasks: Tasks, played: dict, distance: float | None = None) -> dict[str, np.ndarray]:

@@ -37,10 +37,12 @@ from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
-from mjx_chop.planner.plan import PHASES, Planner, PlannerConfig
+from mjx_chop.planner.plan import PHASES, STATUS_CODE, Planner, PlannerConfig, Trajectory
 from mjx_chop.planner.retime import retime
 from mjx_chop.scene.keyframe import ARM_KEYFRAME
-from mjx_chop.planner.tasks import THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays
+from mjx_chop.planner.run import start_state
+from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays, plan_batch, sample_queries,
+                                    sequence_queries, targets_away)
 
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
@@ -50,6 +52,7 @@ LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
+SEQUENCE_LENGTH = 8  # relocations per consecutive sequence (paper §7: 8 objects per task)
 GRIP_X_SPREAD = 0.015  # m: the grip candidates' normal spread around the style's default x (uniform draws in the box: 0 of 31 reached)
 CHECKPOINT = "checkpoint.npz"
 
@@ -353,12 +356,86 @@ def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=16)
 def _player(env: RelocationEnv, steps: int, policy_apply):
-    """(cached: the runs of one process share the compile) jit: (tasks, policy state) → played."""
-    def played(tasks, state):
+    """(cached: the runs of one process share the compile) jit: (tasks, policy state, initial
+    (qpos, qvel) or None) → played."""
+    def played(tasks, state, initial=None):
         policy = None if policy_apply is None else (lambda obs: policy_apply(state[0], state[1], obs))
-        return play_tasks(env, tasks, policy, steps)
+        return play_tasks(env, tasks, policy, steps, initial=initial)
 
     return jax.jit(played)
+
+
+def plan_sequence_step(config: RelocateRunConfig, planner: Planner, queries, key: jax.Array
+                       ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Plan one relocation per query (leading N) and re-time them (``config.max_joint_speed``):
+    the plan arrays (``ok_plan_arrays`` layout, every query kept) and whether each planned and fits."""
+    n = int(np.shape(queries.object_yaw)[0])
+    res = plan_batch(planner)(planner.params, queries, jax.random.split(key, n))
+    arrays = {f: np.asarray(getattr(res.trajectory, f)) for f in Trajectory._fields}
+    arrays |= {"object_kind": np.asarray(queries.shape.kind), "object_sizes": np.asarray(queries.shape.sizes),
+               "target_pos": np.asarray(queries.target_pos)}
+    ok = np.asarray(res.status) == STATUS_CODE["ok"]
+    if config.max_joint_speed is not None:
+        arrays, fits = retime(arrays, config.env.scene.ctrl_dt, config.max_joint_speed, max_steps=config.plan_max_steps)
+        ok &= fits
+    return arrays, ok
+
+
+def evaluate_sequences(config: RelocateRunConfig, env: RelocationEnv, grip: RelocationGrip, planner: Planner,
+                       sequences: int, policy_apply=None, state: Any = None, length: int = SEQUENCE_LENGTH
+                       ) -> dict[str, Any]:
+    """Consecutive relocations (paper §7: success against the index in a sequence): ``sequences``
+    sequences of ``length`` relocations of the scene's object, each planned from where the
+    simulation left the previous one (the object where it lies, the arm where it is, the hand and
+    sticks as they are — nothing is re-seated; a failed relocation is replanned from there) to a
+    new goal from the task distribution, played without resets and judged like single ones. A
+    sequence stops when a plan fails or does not fit, or the object does not rest on the table.
+    ``policy_apply``/``state`` as ``evaluate`` (None: the open-loop plans)."""
+    dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
+    key = jax.random.key(config.seed + 20_000)
+    queries = sample_queries(jax.random.fold_in(key, 0), sequences, start_state(planner), dist)
+    steps = config.plan_max_steps + env.config.settle_steps  # one length for every step: one compile
+    player = _player(env, steps, policy_apply)
+    alive = np.ones(sequences, bool)
+    success = np.zeros((length, sequences), bool)
+    active = np.zeros((length, sequences), bool)
+    initial = None
+    for k in range(length):
+        plans, ok = plan_sequence_step(config, planner, queries, jax.random.fold_in(key, 1 + k))
+        alive &= ok
+        active[k] = alive
+        if not alive.any():
+            break
+        donor = int(np.flatnonzero(alive)[0])  # stopped sequences replay a live plan (not judged)
+        plans = {name: np.where(alive.reshape((-1,) + (1,) * (a.ndim - 1)), a, a[donor:donor + 1]) for name, a in plans.items()}
+        tasks = make_tasks(env, grip, plans, jax.random.fold_in(key, 100 + k))
+        if initial is None:  # the first relocation starts from its plan's first state, as ``evaluate``
+            initial = (jax.vmap(env.planned_qpos, in_axes=(None, 0, None))(tasks, jnp.arange(sequences), 0),
+                       jax.vmap(env.planned_qvel, in_axes=(None, 0, None))(tasks, jnp.arange(sequences), 0))
+        played = player(tasks, state, initial)
+        verdict = judge(env, tasks, played)
+        success[k] = verdict["success"] & alive
+        qpos = np.asarray(played["qpos"])[-1]
+        obj = qpos[:, env.object_qadr:env.object_qadr + 7]
+        alive &= verdict["resting"]
+        w, x, y, z = (obj[:, 3 + i] for i in range(4))
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        last = np.asarray(plans["n_steps"]) - 1
+        phi = np.asarray(plans["phi"])[np.arange(sequences), last]
+        targets = targets_away(jax.random.fold_in(key, 200 + k), jnp.asarray(obj[:, :2], jnp.float32), dist)
+        queries = sequence_queries(planner, env.shape, jnp.asarray(obj[:, :2], jnp.float32), jnp.asarray(yaw, jnp.float32),
+                                   targets, jnp.asarray(qpos[:, env.arm_qadr], jnp.float32), jnp.asarray(phi, jnp.float32))
+        qvel = np.asarray(played["final_qvel"])
+        if alive.any():  # stopped sequences carry a live one's state (theirs may have diverged)
+            live = int(np.flatnonzero(alive)[0])
+            qpos, qvel = np.where(alive[:, None], qpos, qpos[live]), np.where(alive[:, None], qvel, qvel[live])
+        initial = (jnp.asarray(qpos), jnp.asarray(qvel))
+    streak = np.cumprod(success, axis=0).astype(bool)
+    return {"sequences": sequences, "length": length,
+            "success_by_index": success.mean(axis=1).round(4).tolist(),
+            "all_so_far_by_index": streak.mean(axis=1).round(4).tolist(),
+            "active_by_index": active.mean(axis=1).round(4).tolist(),
+            "success_share": float(success.mean())}
 
 
 @functools.lru_cache(maxsize=4)
@@ -374,7 +451,7 @@ def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = N
     (normalizer, params), or of the open-loop plan (None); ``distance``: the success radius,
     default the env's."""
     steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
-    played = _player(env, steps, policy_apply)(tasks, state)
+    played = _player(env, steps, policy_apply)(tasks, state, None)
     verdict = judge(env, tasks, played, distance)
     done = np.asarray(played["done"]) > 0
     first_done = np.where(done.any(axis=0), np.argmax(done, axis=0), -1)
@@ -388,11 +465,13 @@ def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = N
 
 def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, overwrite: bool = False,
                  progress: bool = True, command: str = "", stop_after: int | None = None,
-                 make_setup=setup) -> dict[str, Any]:
+                 make_setup=setup, sequences: int = 20) -> dict[str, Any]:
     """The whole run (see the module docstring); returns the evaluation record. A run folder with
     a checkpoint resumes from it (and reuses its ``setup.npz``); ``stop_after``: stop after that
     many jitted calls of this session; ``make_setup(config, progress)``: the setup (tests pass a
-    synthetic one)."""
+    synthetic one); ``sequences``: consecutive-relocation sequences evaluated (0: none)."""
+    if sequences < 0:
+        raise ConfigError(f"sequences={sequences} must be ≥ 0")
     config.validate()
     origin = provenance(command, config.to_dict())
     os.makedirs(out_dir, exist_ok=True)
@@ -477,12 +556,24 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         throw_tasks = make_tasks(env, s["grip"], s["throw_plans"], jax.random.fold_in(key, 4))
         throws = {"policy": evaluate(env, throw_tasks, tr.policy_mean, state, THROW_SUCCESS_DISTANCE),
                   "open_loop": evaluate(env, throw_tasks, None, None, THROW_SUCCESS_DISTANCE)}
+    consecutive: dict[str, Any] = {}
+    if sequences:
+        t_seq = time.perf_counter()
+        planner = grip_planner(config, env, s["grip"])
+        consecutive = {"policy": evaluate_sequences(config, env, s["grip"], planner, sequences, tr.policy_mean, state),
+                       "open_loop": evaluate_sequences(config, env, s["grip"], planner, sequences)}
+        consecutive["wall_s"] = time.perf_counter() - t_seq
+        if progress:
+            print("consecutive relocations, success by index (policy / open loop): "
+                  + " ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(consecutive["policy"]["success_by_index"],
+                                                                  consecutive["open_loop"]["success_by_index"])), flush=True)
     record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
               "open_loop_success": open_loop["success_rate"],
               "throw_success": throws["policy"]["success_rate"] if throws else None,
               "throw_open_loop_success": throws["open_loop"]["success_rate"] if throws else None,
               "throw_tasks": len(throws["policy"]["success"]) if throws else 0,
               "throws": {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in throws.items()},
+              "consecutive": consecutive,
               "policy": {k: v for k, v in trained.items() if not k.startswith("_")},
               "open_loop": {k: v for k, v in open_loop.items() if not k.startswith("_")},
               "samples_per_s": history[-1]["env_steps"] / train_s if history else 0.0, "train_wall_s": train_s,

@@ -22,10 +22,12 @@ import numpy as np
 
 from mjx_chop.errors import ConfigError
 from mjx_chop.io import provenance, write_json
-from mjx_chop.planner.grasp import KINDS, make_shape, rest_height, sample_shapes
+from mjx_chop.planner import arm_ik
+from mjx_chop.planner.grasp import KINDS, ObjectShape, make_shape, rest_height, sample_shapes
 from mjx_chop.planner.plan import STATUS, STATUS_CODE, Planner, PlanQuery, PlanResult, Trajectory
 from mjx_chop.planner.run import start_state
 from mjx_chop.planner.trajectory import Obstacles
+from mjx_chop.rotations import mat_to_quat
 from mjx_chop.scene.builder import TABLE_XY
 
 
@@ -95,6 +97,39 @@ def sample_queries(key: jax.Array, n: int, start: tuple[jax.Array, jax.Array, ja
     return PlanQuery(shape=shapes, object_pos=jnp.concatenate([pos, h[:, None]], axis=-1), object_yaw=yaw,
                      target_pos=jnp.concatenate([tgt, h[:, None]], axis=-1), stick_pos=stick_pos,
                      stick_quat=stick_quat, stick_phi=jnp.zeros(n), arm_q=arm_q,
+                     obstacles=Obstacles(jnp.zeros(n), jnp.zeros((n, 0, 3)), jnp.zeros((n, 0))))
+
+
+def targets_away(key: jax.Array, object_xy: jax.Array, dist: TaskDistribution = TaskDistribution()) -> jax.Array:
+    """(N, 2) m: goals uniform in ``dist.target_region``, at least ``dist.min_move`` from each
+    object's current x, y (N, 2) (resampled, as ``sample_queries``)."""
+    n = object_xy.shape[0]
+    k0, k_retry = jax.random.split(key)
+    tgt = _uniform(k0, n, dist.target_region)
+    for k in jax.random.split(k_retry, 8):
+        close = jnp.linalg.norm(tgt - object_xy, axis=-1) < dist.min_move
+        tgt = jnp.where(close[:, None], _uniform(k, n, dist.target_region), tgt)
+    return tgt
+
+
+def sequence_queries(planner: Planner, shape: ObjectShape, object_xy: jax.Array, object_yaw: jax.Array,
+                     target_xy: jax.Array, arm_q: jax.Array, stick_phi: jax.Array) -> PlanQuery:
+    """Queries (leading N) for the next relocation of a sequence, from where the previous one
+    left things: the object resting at ``object_xy`` (N, 2) m with yaw ``object_yaw`` (N,) rad,
+    the goal ``target_xy`` (N, 2) m (both at the object's resting height), the arm at ``arm_q``
+    (N, 7) rad with the lower stick where the grip frame puts it (so the planned arm starts where
+    the arm is), the sticks opened ``stick_phi`` (N,) rad; no other objects."""
+    n = object_xy.shape[0]
+    palm_pos, palm_rot = jax.vmap(arm_ik.forward)(jnp.asarray(arm_q, jnp.float32))
+    stick_pos = palm_pos + palm_rot @ jnp.asarray(planner.frame.pos)
+    stick_quat = mat_to_quat(palm_rot @ jnp.asarray(planner.frame.rot))
+    shapes = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), shape)
+    h = rest_height(shapes)
+    return PlanQuery(shape=shapes, object_pos=jnp.concatenate([object_xy, h[:, None]], axis=-1),
+                     object_yaw=jnp.asarray(object_yaw, jnp.float32),
+                     target_pos=jnp.concatenate([target_xy, h[:, None]], axis=-1), stick_pos=stick_pos,
+                     stick_quat=stick_quat, stick_phi=jnp.asarray(stick_phi, jnp.float32),
+                     arm_q=jnp.asarray(arm_q, jnp.float32),
                      obstacles=Obstacles(jnp.zeros(n), jnp.zeros((n, 0, 3)), jnp.zeros((n, 0))))
 
 
