@@ -147,13 +147,12 @@ class RelocateRunConfig:
     def ppo(self) -> PPOConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan), σ 0.2 → 0.05 (action units of
-        0.05 rad, before the 0.1 filter), 480 epochs (3.9 M samples, ~38 min of PPO here; 320 epochs
-        relocated 10 of 50, open loop 7). σ 0.5 → 0.1 relocated as often as 0.2 → 0.05 (4 of 50,
-        open loop 7) with less reward per step (0.300 vs 0.313; notes of issue 12)."""
+        0.05 rad, before the 0.1 filter). σ 0.5 → 0.1 relocated as often (4 of 50, open loop 7) with
+        less reward per step (0.300 vs 0.313; notes of issue 12)."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
-            epochs = self.num_epochs or 480
+            epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
