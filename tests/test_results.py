@@ -86,3 +86,18 @@ def test_sweep_results_match_todays_config(param) -> None:
     recorded = result["provenance"]["config"]
     assert _recorded(recorded["tracking"]) == _plain(cfg.tracking().to_dict())
     assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
+
+
+def test_relocation_result_matches_todays_config() -> None:
+    """The shipped relocation evaluation was made with today's default run config (cpu budget),
+    on ≥ 50 held-out tasks, with the fields the issue's check reads."""
+    from mjx_chop.jobs.relocate import RelocateRunConfig
+
+    result = _load("relocate/standard/eval.json")
+    assert {"tasks", "policy_success", "open_loop_success", "throw_success", "consecutive"} <= set(result)
+    assert result["tasks"] >= 50 and len(result["policy"]["success"]) == result["tasks"]
+    assert result["policy_success"] == pytest.approx(sum(result["policy"]["success"]) / result["tasks"])
+    recorded = RelocateRunConfig.from_dict(result["provenance"]["config"]).to_dict()
+    assert _plain(recorded) == _plain(RelocateRunConfig().to_dict())
+    # the PPO settings as trained (a budget default is code, not a field: from_dict re-derives them)
+    assert result["provenance"]["config"]["ppo"] == _plain(dataclasses.asdict(RelocateRunConfig().ppo()))
