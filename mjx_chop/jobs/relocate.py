@@ -37,12 +37,12 @@ from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import atomic_write_bytes, provenance, write_json
 from mjx_chop.jobs.sweep import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
-from mjx_chop.planner.plan import PHASES, STATUS_CODE, Planner, PlannerConfig, Trajectory
+from mjx_chop.planner.plan import PHASES, STATUS_CODE, Planner, PlannerConfig
 from mjx_chop.planner.retime import retime
 from mjx_chop.scene.keyframe import ARM_KEYFRAME
 from mjx_chop.planner.run import start_state
-from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays, plan_batch, sample_queries,
-                                    sequence_queries, targets_away)
+from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, generate, ok_plan_arrays, plan_arrays, plan_batch,
+                                    sample_queries, sequence_queries, targets_away)
 
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
@@ -371,9 +371,7 @@ def plan_sequence_step(config: RelocateRunConfig, planner: Planner, queries, key
     the plan arrays (``ok_plan_arrays`` layout, every query kept) and whether each planned and fits."""
     n = int(np.shape(queries.object_yaw)[0])
     res = plan_batch(planner)(planner.params, queries, jax.random.split(key, n))
-    arrays = {f: np.asarray(getattr(res.trajectory, f)) for f in Trajectory._fields}
-    arrays |= {"object_kind": np.asarray(queries.shape.kind), "object_sizes": np.asarray(queries.shape.sizes),
-               "target_pos": np.asarray(queries.target_pos)}
+    arrays = plan_arrays(res, queries)
     ok = np.asarray(res.status) == STATUS_CODE["ok"]
     if config.max_joint_speed is not None:
         arrays, fits = retime(arrays, config.env.scene.ctrl_dt, config.max_joint_speed, max_steps=config.plan_max_steps)

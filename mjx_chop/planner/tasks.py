@@ -179,17 +179,20 @@ def generate(planner: Planner, n: int, seed: int = 0, dist: TaskDistribution = T
             "first_call_s": times[0], "compiles": int(fn._cache_size()), "chunk": chunk, "dt_s": planner.config.dt}
 
 
-def ok_plan_arrays(batch: dict[str, Any]) -> dict[str, np.ndarray]:
-    """The ok plans of ``generate``: every Trajectory field stacked (N, L, ...) and the object
+def plan_arrays(results: PlanResult, queries: PlanQuery) -> dict[str, np.ndarray]:
+    """Every plan of a batch (leading N): each Trajectory field stacked (N, L, ...) and the object
     kind, sizes and target of each (what tasks.npz holds)."""
-    res: PlanResult = batch["results"]
-    q: PlanQuery = batch["queries"]
-    ok = np.flatnonzero(np.asarray(res.status) == STATUS_CODE["ok"])
-    arrays = {f: np.asarray(getattr(res.trajectory, f))[ok] for f in Trajectory._fields}
-    arrays["object_kind"] = np.asarray(q.shape.kind)[ok]
-    arrays["object_sizes"] = np.asarray(q.shape.sizes)[ok]
-    arrays["target_pos"] = np.asarray(q.target_pos)[ok]
+    arrays = {f: np.asarray(getattr(results.trajectory, f)) for f in Trajectory._fields}
+    arrays["object_kind"] = np.asarray(queries.shape.kind)
+    arrays["object_sizes"] = np.asarray(queries.shape.sizes)
+    arrays["target_pos"] = np.asarray(queries.target_pos)
     return arrays
+
+
+def ok_plan_arrays(batch: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The ok plans of ``generate`` (``plan_arrays`` of those)."""
+    ok = np.flatnonzero(np.asarray(batch["results"].status) == STATUS_CODE["ok"])
+    return {k: v[ok] for k, v in plan_arrays(batch["results"], batch["queries"]).items()}
 
 
 def save_tasks(out_dir: str, batch: dict[str, Any], dist: TaskDistribution, seed: int, command: str = "") -> tuple[str, str]:
