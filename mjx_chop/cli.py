@@ -475,6 +475,25 @@ def cmd_bench_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_distributed(args: argparse.Namespace) -> int:
+    """Data-parallel PPO over N local processes vs one process (or one worker's part of it)."""
+    import mjx_chop
+    from mjx_chop.bench import distributed as bench_distributed
+
+    mjx_chop.enable_compilation_cache()
+    if args.worker:
+        bench_distributed.worker(args.worker, tiny=args.tiny)
+        return 0
+    bench_distributed.run(args.compare, None if args.tiny and args.out == _BENCH_DISTRIBUTED else args.out,
+                          tiny=args.tiny, command=_command())
+    return 0
+
+
+_BENCH_DISTRIBUTED = os.path.join(RESULTS_DIR, "bench_distributed.json")
+# commands that run on several processes (``mjx-chop --processes N …``); the others refuse it
+MULTI_PROCESS_COMMANDS = ("relocate", "grip-all", "bench-distributed")
+
+
 def _simple(sub, name: str, text: str, fn, *options: tuple) -> argparse.ArgumentParser:
     """A command whose options are given as (flags, add_argument keywords) pairs."""
     s = sub.add_parser(name, help=text)
@@ -486,6 +505,10 @@ def _simple(sub, name: str, text: str, fn, *options: tuple) -> argparse.Argument
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mjx-chop", description=__doc__)
+    p.add_argument("--processes", type=int, default=1,
+                   help="run the command as N processes on this machine (JAX distributed runtime over 127.0.0.1; "
+                        f"{', '.join(MULTI_PROCESS_COMMANDS)}); across hosts set MJX_CHOP_COORDINATOR, "
+                        "MJX_CHOP_NUM_PROCESSES, MJX_CHOP_PROCESS_ID on each (README: several processes)")
     sub = p.add_subparsers(dest="command", required=True)
     sub_parser = sub.add_parser
 
@@ -624,6 +647,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--task", type=int, default=0, help="held-out task index (default 0)")
     s.add_argument("--out", default=None, help="GIF path (default RUN/play_taskK.gif)")
     s.set_defaults(fn=cmd_play)
+    s = sub.add_parser("bench-distributed", help="data-parallel PPO on N local processes vs one process (ratio, same result)")
+    s.add_argument("--compare", type=int, default=2, help="processes of the multi-process run")
+    s.add_argument("--tiny", action="store_true", help="the test suite's tiny trainer and task (seconds)")
+    s.add_argument("--worker", default=None, metavar="OUT", help=argparse.SUPPRESS)
+    s.add_argument("--out", default=_BENCH_DISTRIBUTED, help="JSON file (not written with --tiny unless given)")
+    s.set_defaults(fn=cmd_bench_distributed)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")
     s.add_argument("--quick", action="store_true", help="two batch sizes per backend")
@@ -643,10 +672,35 @@ def _quiet_mjx_import() -> None:
         import mujoco.mjx  # noqa: F401
 
 
+def _strip_processes(argv: Sequence[str]) -> list[str]:
+    """argv without the global ``--processes N`` / ``--processes=N``."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--processes":
+            skip = True
+        elif not a.startswith("--processes="):
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    _quiet_mjx_import()
     try:
+        from mjx_chop import distributed
+
+        if args.processes != 1 or distributed.requested() is not None:
+            if args.command not in MULTI_PROCESS_COMMANDS:
+                raise ConfigError(f"{args.command!r} runs on one process; several processes run: "
+                                  f"{', '.join(MULTI_PROCESS_COMMANDS)}")
+            if args.processes < 1:
+                raise ConfigError(f"--processes={args.processes} must be ≥ 1")
+            if args.processes > 1 and distributed.requested() is None:  # start them here, on 127.0.0.1
+                return distributed.launch_local(_strip_processes(argv), args.processes)
+            distributed.initialize()  # before any array: the CPU collectives are chosen at backend start
+        _quiet_mjx_import()
         return int(args.fn(args) or 0)
     except ConfigError as e:
         print(f"mjx-chop: error: {e}", file=sys.stderr)

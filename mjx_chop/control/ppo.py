@@ -206,14 +206,51 @@ class Trainer(NamedTuple):
     policy_mean: Callable
 
 
-def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomization | None = None) -> Trainer:
+def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomization | None = None,
+               data_axis: str | None = None, data_shards: int = 1) -> Trainer:
     """The trainer's pure functions. Every one takes an optional ``physics`` (``PhysicsParams``
     without batch axes: the group's physics, shared by its envs; None → the model's own), so a
     sweep vmaps them over groups of settings. With ``randomize`` each episode draws its env's
     physics from ``randomize.sample(key, physics)`` (domain randomization during training; the
-    deterministic evaluation always runs on ``physics`` itself)."""
+    deterministic evaluation always runs on ``physics`` itself).
+
+    Data parallel (``data_axis`` names a mapped axis of ``data_shards`` shards, e.g. the mesh
+    axis of ``jax.shard_map`` over processes and devices; see ``mjx_chop.distributed``): the
+    functions then run per shard. A shard holds and steps ``num_envs / data_shards`` envs
+    (``TrainState.env_state`` / ``env_physics`` are its own; the rest is replicated); every
+    random draw over envs is made at the global size and sliced, so shard i's envs see what envs
+    [i·n, (i+1)·n) see in one process. Each epoch's transitions (with their GAE targets, computed
+    per env on its shard) are gathered, every shard permutes them alike and takes its
+    ``minibatch_size / data_shards`` rows of every minibatch; the loss is normalized by the
+    minibatch's global counts and advantage statistics, and the gradients are summed over the
+    axis, so all shards hold the same parameters and follow one process's learning curve up to
+    float summation order. Observation statistics take in the gathered observations. The
+    imitation warm start and ``evaluate`` run whole on every shard (identical results)."""
     config.validate()
     c = config
+    if data_shards < 1 or (data_axis is None) != (data_shards == 1):
+        raise ConfigError(f"data_shards={data_shards} needs data_axis (got {data_axis!r}); one shard without")
+    for value, name in ((c.num_envs, "num_envs"), (c.minibatch_size, "minibatch_size")):
+        if value % data_shards:
+            raise ConfigError(f"{name}={value} is not divisible by the {data_shards} data shards "
+                              "(processes × local devices); choose a multiple")
+    n_local = c.num_envs // data_shards  # envs stepped by this shard
+    mb_local = c.minibatch_size // data_shards  # rows of each minibatch whose gradient this shard takes
+
+    def local(a: jax.Array, size: int = n_local) -> jax.Array:
+        """This shard's slice of an array drawn at the global size (axis 0)."""
+        if data_axis is None:
+            return a
+        return jax.lax.dynamic_slice_in_dim(a, jax.lax.axis_index(data_axis) * size, size, axis=0)
+
+    def gathered(tree: Any, axis: int) -> Any:
+        """Every shard's leaves concatenated along ``axis`` in shard order (the global batch)."""
+        if data_axis is None:
+            return tree
+        return jax.tree.map(lambda a: jax.lax.all_gather(a, data_axis, axis=axis, tiled=True), tree)
+
+    def summed(tree: Any) -> Any:
+        return tree if data_axis is None else jax.lax.psum(tree, data_axis)
     if randomize is not None:
         randomize.validate()
     obs_size, act_size = env.observation_size, env.action_size
@@ -261,7 +298,7 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         if randomize is None:
             return None
         base = nominal if physics is None else physics
-        return jax.vmap(randomize.sample, in_axes=(0, None))(jax.random.split(key, c.num_envs), base)
+        return jax.vmap(randomize.sample, in_axes=(0, None))(local(jax.random.split(key, c.num_envs)), base)
 
     def sigma_at(steps: jax.Array) -> jax.Array:
         frac = jnp.clip(steps / c.sigma_decay_steps, 0.0, 1.0)
@@ -278,10 +315,10 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         narrow phase of the maneuvers (t ∈ [0, 32), then [32, 64), …) and every update fit that
         phase alone."""
         horizon = env.config.episode_steps
-        k = jax.random.randint(key, (c.num_envs,), 0, horizon)
+        k = local(jax.random.randint(key, (c.num_envs,), 0, horizon))
 
         def body(s, j):
-            nxt = v_step(s, jnp.zeros((c.num_envs, act_size)), grip, physics, env_physics)
+            nxt = v_step(s, jnp.zeros((n_local, act_size)), grip, physics, env_physics)
             reset = nxt.done > 0
             nxt = jax.tree.map(lambda f, n: jnp.where(_lead(reset, n), f, n), _first_like(first, s), nxt)
             keep = j < k
@@ -357,12 +394,12 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         first = v_reset(jax.random.split(k_env, m), grip, jnp.arange(m), physics)
         k_which, k_phase, k_physics = jax.random.split(k_env, 3)
         env_physics = draw_physics(k_physics, physics)
-        which = jax.random.randint(k_which, (c.num_envs,), 0, m)
+        which = local(jax.random.randint(k_which, (c.num_envs,), 0, m))
         env_state = jax.tree.map(lambda a: a[which], first)
         if c.stagger_starts:
             env_state = stagger(env_state, first, grip, k_phase, physics, env_physics)
         if c.normalize_observations:  # the first epoch's policy already sees normalized observations
-            normalizer = running_statistics.update(normalizer, env_state.obs, std_min_value=c.obs_std_min)
+            normalizer = running_statistics.update(normalizer, gathered(env_state.obs, 0), std_min_value=c.obs_std_min)
         ts = TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
                         env_state=env_state, env_physics=env_physics, first_states=first, key=k_state,
                         env_steps=jnp.zeros((), jnp.float32), epoch=jnp.zeros((), jnp.int32),
@@ -380,7 +417,11 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
             state, env_physics = carry
             k_act, k_reset, k_physics = jax.random.split(k, 3)
             logits = network.policy_network.apply(ts.normalizer, params.policy, state.obs)
-            raw = dist.sample_no_postprocessing(logits, k_act)
+            if data_axis is None:
+                raw = dist.sample_no_postprocessing(logits, k_act)
+            else:  # Brax's Gaussian sample (normal · scale + loc), its noise drawn for all envs
+                loc, scale = logits
+                raw = local(jax.random.normal(k_act, (c.num_envs,) + loc.shape[1:])) * scale + loc
             log_prob = dist.log_prob(logits, raw)
             nxt = v_step(state, raw, grip, physics, env_physics)
             transition = brax_types.Transition(
@@ -389,7 +430,7 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
                 extras={"policy_extras": {"log_prob": log_prob, "raw_action": raw, "distribution_params": logits},
                         "state_extras": {"truncation": nxt.info["truncation"]}},
             )
-            which = jax.random.randint(k_reset, (c.num_envs,), 0, env.n_maneuvers)
+            which = local(jax.random.randint(k_reset, (c.num_envs,), 0, env.n_maneuvers))
             fresh = jax.tree.map(lambda a: a[which], ts.first_states)
             done = nxt.done > 0
             state = jax.tree.map(lambda f, n: jnp.where(_lead(done, n), f, n), fresh, nxt)
@@ -423,15 +464,23 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
             values=values, bootstrap_value=bootstrap, lambda_=c.gae_lambda, discount=c.discount)
         return returns, advantages, 1.0 - truncation
 
-    def loss_fn(params, normalizer, mb):
+    def minibatch_stats(mb):
+        """(masked count, advantage mean, advantage std) of a whole minibatch."""
+        adv, weight = mb["advantage"], mb["mask"]
+        n = jnp.maximum(jnp.sum(weight), 1.0)
+        mean = jnp.sum(adv * weight) / n
+        std = jnp.sqrt(jnp.sum(weight * (adv - mean) ** 2) / n)
+        return n, mean, std
+
+    def loss_fn(params, normalizer, mb, stats):
+        """PPO loss of the rows ``mb`` of a minibatch whose ``minibatch_stats`` are ``stats``
+        (sums over the rows ÷ the whole minibatch's count: shards' losses add up to its loss)."""
         logits = network.policy_network.apply(normalizer, params.policy, mb["observation"])
         log_prob = dist.log_prob(logits, mb["raw_action"])
         ratio = jnp.exp(log_prob - mb["log_prob"])
         adv = mb["advantage"]
         weight = mb["mask"]
-        n = jnp.maximum(jnp.sum(weight), 1.0)
-        mean = jnp.sum(adv * weight) / n
-        std = jnp.sqrt(jnp.sum(weight * (adv - mean) ** 2) / n)
+        n, mean, std = stats
         adv = (adv - mean) / (std + 1e-8)
         surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.clip, 1 + c.clip) * adv)
         policy_loss = -jnp.sum(surrogate * weight) / n
@@ -462,7 +511,7 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         flat = {"observation": data.observation, "raw_action": data.extras["policy_extras"]["raw_action"],
                 "log_prob": data.extras["policy_extras"]["log_prob"], "advantage": advantages, "return": returns,
                 "mask": mask, "old_mean": data.extras["policy_extras"]["distribution_params"][0]}
-        flat = jax.tree.map(lambda a: a.reshape((n_samples,) + a.shape[2:]), flat)
+        flat = jax.tree.map(lambda a: a.reshape((n_samples,) + a.shape[2:]), gathered(flat, 1))
 
         def sgd_pass(carry, k):
             perm = jax.random.permutation(k, n_samples)
@@ -470,7 +519,9 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
 
             def minibatch(carry, mb):
                 params, opt_state, lr_scale = carry
-                (_, metrics), grads = grad_fn(params, normalizer, mb)
+                (_, metrics), grads = grad_fn(params, normalizer, jax.tree.map(lambda a: local(a, mb_local), mb),
+                                              minibatch_stats(mb))
+                grads, metrics = summed((grads, metrics))
                 updates, opt_state = optimizer.update(grads, opt_state, params)
                 # Adam's step is proportional to its learning rate: scaling the policy's update
                 # is scaling its learning rate
@@ -489,7 +540,8 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         (params, opt_state, lr_scale), loss_metrics = jax.lax.scan(
             sgd_pass, (params, ts.opt_state, ts.lr_scale), jax.random.split(k_sgd, c.updates_per_epoch))
         if c.normalize_observations:
-            normalizer = running_statistics.update(normalizer, data.observation, std_min_value=c.obs_std_min)
+            normalizer = running_statistics.update(normalizer, gathered(data.observation, 1), std_min_value=c.obs_std_min)
+        info = gathered(info, 1)
         steps = ts.env_steps + c.samples_per_epoch
         metrics = {k: jnp.mean(v) for k, v in info.items()}
         metrics |= {k: jnp.mean(loss_metrics[k]) for k in ("policy_loss", "v_loss", "kl_mean", "kl_gauss")}
@@ -539,3 +591,84 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
     return Trainer(config=c, network=network, init=init, imitate=imitate, run_epochs=run_epochs, train=train,
                    evaluate=evaluate, policy_mean=policy_mean)
 
+
+
+class DataParallel(NamedTuple):
+    """The trainer sharded over a layout's devices (``mjx_chop.distributed``): ``init`` and
+    ``run_epochs`` take and return global arrays (envs split over the data axis, the rest
+    replicated); ``trainer`` holds the per-shard functions (``evaluate`` and ``policy_mean``
+    are whole, for host-side use on gathered parameters). With one shard they are the plain
+    jitted trainer, bit for bit."""
+
+    trainer: Trainer
+    layout: Any
+    init: Callable  # (key, grip, physics=None) -> TrainState
+    run_epochs: Callable  # (state, grip, physics=None) -> (state, metrics)
+
+    def to_host(self, ts: TrainState) -> TrainState:
+        """The state's global value as numpy on every process (for checkpoints)."""
+        from mjx_chop import distributed
+
+        return distributed.to_host(ts)
+
+    def from_host(self, ts: TrainState) -> TrainState:
+        """A global state (e.g. loaded from a checkpoint of any layout) placed on this layout."""
+        if self.layout.shards == 1:
+            return ts
+        from mjx_chop import distributed
+
+        specs = _state_sharded_fields(ts)
+        placed = {k: (distributed.sharded if k in specs else distributed.replicated)(getattr(ts, k), self.layout)
+                  for k in TrainState.__dataclass_fields__}
+        return TrainState(**placed)
+
+    def replicate(self, tree: Any) -> Any:
+        """Host or local values (the same on every process) as replicated global arrays."""
+        if self.layout.shards == 1 or tree is None:
+            return tree
+        from mjx_chop import distributed
+
+        return distributed.replicated(distributed.to_host(tree), self.layout)
+
+
+def _state_sharded_fields(ts: TrainState) -> tuple[str, ...]:
+    return ("env_state",) + (("env_physics",) if ts.env_physics is not None else ())
+
+
+def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: DomainRandomization | None = None
+                  ) -> DataParallel:
+    """The trainer for ``layout`` (``mjx_chop.distributed.Layout``): ``config.num_envs`` is the
+    global batch, split over ``layout.shards`` devices of all processes (see ``make_train``)."""
+    if layout.shards == 1:
+        tr = make_train(env, config, randomize)
+        return DataParallel(trainer=tr, layout=layout, init=jax.jit(tr.init), run_epochs=jax.jit(tr.run_epochs))
+    from jax.sharding import PartitionSpec as P
+
+    from mjx_chop.distributed import DATA_AXIS
+
+    tr = make_train(env, config, randomize, DATA_AXIS, layout.shards)
+    rep, dat = P(), P(DATA_AXIS)
+    state_spec = TrainState(params=rep, opt_state=rep, normalizer=rep, env_state=dat,
+                            env_physics=dat if randomize is not None else None, first_states=rep, key=rep,
+                            env_steps=rep, epoch=rep, lr_scale=rep)
+
+    def mapped(fn, in_specs, out_specs):
+        return jax.jit(jax.shard_map(fn, mesh=layout.mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False))
+
+    init_with = mapped(tr.init, (rep, rep, rep), state_spec)
+    init_without = mapped(lambda k, g: tr.init(k, g, None), (rep, rep), state_spec)
+    run_with = mapped(tr.run_epochs, (state_spec, rep, rep), (state_spec, rep))
+    run_without = mapped(lambda s, g: tr.run_epochs(s, g, None), (state_spec, rep), (state_spec, rep))
+    out = DataParallel(trainer=tr, layout=layout, init=None, run_epochs=None)
+
+    def init(key, grip, physics=None):
+        if physics is None:
+            return init_without(out.replicate(key), out.replicate(grip))
+        return init_with(out.replicate(key), out.replicate(grip), out.replicate(physics))
+
+    def run_epochs(ts, grip, physics=None):
+        if physics is None:
+            return run_without(ts, out.replicate(grip))
+        return run_with(ts, out.replicate(grip), out.replicate(physics))
+
+    return out._replace(init=init, run_epochs=run_epochs)

@@ -60,6 +60,21 @@ def default_impl() -> str:
     return "c" if jax.default_backend() == "cpu" else "jax"
 
 
+def default_threads() -> int:
+    """Native-backend threads when none are given: ``MJX_CHOP_THREADS`` (what ``mjx-chop
+    --processes N`` sets for each of its processes: the cores ÷ N) or every core."""
+    text = os.environ.get("MJX_CHOP_THREADS")
+    if text:
+        try:
+            value = int(text)
+        except ValueError:
+            raise ConfigError(f"MJX_CHOP_THREADS={text!r} is not an integer") from None
+        if value < 1:
+            raise ConfigError(f"MJX_CHOP_THREADS={value} must be ≥ 1")
+        return value
+    return max(1, os.cpu_count() or 1)
+
+
 class Backend:
     """Host-side holder of the compiled model; ``step`` and ``init`` are pure and jittable."""
 
@@ -141,7 +156,7 @@ class NativeBackend(Backend):
         super().__init__(model, n_substeps)
         if nthread is not None and nthread < 1:
             raise ConfigError(f"nthread={nthread} must be ≥ 1 (native backend threads)")
-        self.nthread = nthread or max(1, os.cpu_count() or 1)
+        self.nthread = nthread or default_threads()
         self._batches: dict[int, mj_batch.Batch] = {}
         self._lock = threading.Lock()
 
