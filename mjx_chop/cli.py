@@ -289,20 +289,13 @@ def cmd_grip(args: argparse.Namespace) -> int:
 def cmd_grip_all(args: argparse.Namespace) -> int:
     """Every valid style of the hand, then the comparison of normalized returns."""
     import mjx_chop
-    from mjx_chop.jobs.grip import GripPipeline, compare_styles, run_dir_name, run_grip
+    from mjx_chop.jobs.grip import run_grip_all
     from mjx_chop.grip.styles import enumerate_styles, parse_style
 
     mjx_chop.enable_compilation_cache()
     styles = [parse_style(s) for s in args.styles.split(";")] if args.styles else enumerate_styles(5)
-    results, pipe = {}, None
-    for st in styles:
-        cfg = _grip_config(args, ",".join(map(str, st.contacts)))
-        pipe = pipe or GripPipeline(cfg.tracking, cfg.resolved_ppo(), cfg.bo.batch)
-        print(f"=== style ({cfg.style}) {st.name or ''}")
-        results[cfg.style] = run_grip(cfg, os.path.join(args.out, run_dir_name(st)), overwrite=args.overwrite,
-                                      pipeline=pipe)
-    rows = compare_styles(results, os.path.join(args.out, "comparison.png"), os.path.join(args.out, "comparison.csv"),
-                          cfg.resolved_ppo().samples_per_epoch)
+    configs = [_grip_config(args, ",".join(map(str, st.contacts))) for st in styles]
+    rows = run_grip_all(configs, args.out, overwrite=args.overwrite)
     for s, score, norm in rows:
         print(f"{s:>10}  best score {score:.5f}  normalized {norm:.3f}")
     return 0
@@ -482,7 +475,7 @@ def cmd_bench_distributed(args: argparse.Namespace) -> int:
 
     mjx_chop.enable_compilation_cache()
     if args.worker:
-        bench_distributed.worker(args.worker, tiny=args.tiny)
+        bench_distributed.worker(args.worker, tiny=args.tiny, sync=args.sync)
         return 0
     bench_distributed.run(args.compare, None if args.tiny and args.out == _BENCH_DISTRIBUTED else args.out,
                           tiny=args.tiny, command=_command())
@@ -651,6 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--compare", type=int, default=2, help="processes of the multi-process run")
     s.add_argument("--tiny", action="store_true", help="the test suite's tiny trainer and task (seconds)")
     s.add_argument("--worker", default=None, metavar="OUT", help=argparse.SUPPRESS)
+    s.add_argument("--sync", default="transitions", help=argparse.SUPPRESS)
     s.add_argument("--out", default=_BENCH_DISTRIBUTED, help="JSON file (not written with --tiny unless given)")
     s.set_defaults(fn=cmd_bench_distributed)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")

@@ -115,6 +115,9 @@ def initialize(timeout_s: float | None = None) -> Layout:
     if want is not None:
         if timeout_s is None:
             timeout_s = float(os.environ.get(ENV_TIMEOUT, DEFAULT_TIMEOUT_S))
+        if want["coordinator"] and want["process_id"] > 0:
+            # JAX's client ends the process (SIGABRT) when it cannot register: probe first
+            _wait_for_coordinator(want["coordinator"], want["process_id"], want["num_processes"], timeout_s)
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         try:
             jax.distributed.initialize(coordinator_address=want["coordinator"], num_processes=want["num_processes"],
@@ -129,18 +132,51 @@ def initialize(timeout_s: float | None = None) -> Layout:
     return _LAYOUT
 
 
+def _wait_for_coordinator(address: str, process_id: int, num_processes: int, timeout_s: float) -> None:
+    """Return once ``address`` (host:port) accepts a TCP connection; ``ConfigError`` after
+    ``timeout_s`` without one."""
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"{ENV_COORDINATOR}={address!r} is not host:port")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=min(2.0, timeout_s)):
+                return
+        except OSError as e:
+            if time.monotonic() > deadline:
+                raise ConfigError(f"could not join the distributed run at {address} as process {process_id} of "
+                                  f"{num_processes} within {timeout_s:.0f} s: nothing answers there ({e}); start "
+                                  "process 0 (the coordinator) there, or set the right address") from None
+            time.sleep(0.25)
+
+
 def layout() -> Layout:
     """The layout ``initialize`` joined (a one-process layout if it was never called)."""
     return _LAYOUT or initialize()
 
 
-def barrier(name: str) -> None:
-    """Every process waits here until all have arrived (no-op for one process)."""
+_BARRIERS: dict[str, int] = {}
+BARRIER_TIMEOUT_S = 7 * 24 * 3600  # a process may wait for the others' share of a long job
+
+
+def barrier(name: str, timeout_s: float = BARRIER_TIMEOUT_S) -> None:
+    """Every process waits here until all have arrived (no-op for one process). Uses the
+    coordination service's barrier (no device collective, so waiting hours for another process's
+    share of the work does not hit a collective's timeout); each call of a name is a new barrier."""
     lay = layout()
-    if lay.num_processes > 1:
+    if lay.num_processes == 1:
+        return
+    count = _BARRIERS[name] = _BARRIERS.get(name, 0) + 1
+    from jax._src import distributed as jax_distributed  # the runtime's client: no public barrier API
+
+    client = jax_distributed.global_state.client
+    if client is None:
         from jax.experimental import multihost_utils
 
-        multihost_utils.sync_global_devices(name)
+        multihost_utils.sync_global_devices(f"{name} #{count}")
+        return
+    client.wait_at_barrier(f"mjx_chop: {name} #{count}", int(timeout_s * 1000))
 
 
 # ------------------------------------------------------------------ global arrays ↔ host arrays
@@ -220,8 +256,9 @@ def free_port() -> int:
 
 
 def launch_local(argv: Sequence[str], processes: int, threads_per_process: int | None = None,
-                 timeout_s: float | None = None, quiet_workers: bool = True) -> int:
-    """Run ``python -m mjx_chop.cli argv`` as ``processes`` processes on 127.0.0.1 (process 0 the
+                 timeout_s: float | None = None, quiet_workers: bool = True,
+                 program: Sequence[str] = ("-m", "mjx_chop.cli")) -> int:
+    """Run ``python -m mjx_chop.cli argv`` (``python *program argv``) as ``processes`` processes on 127.0.0.1 (process 0 the
     coordinator; one process runs without the distributed runtime) and wait for all; returns the first non-zero exit status (the others are then
     stopped) or 0. Worker processes' stdout is dropped when ``quiet_workers`` (the coordinator
     prints the progress); their stderr is kept. ``threads_per_process``: native-backend threads of
@@ -238,14 +275,17 @@ def launch_local(argv: Sequence[str], processes: int, threads_per_process: int |
         if processes > 1:  # one process runs without the runtime
             env.update({ENV_COORDINATOR: coordinator, ENV_NUM_PROCESSES: str(processes), ENV_PROCESS_ID: str(pid)})
         out = subprocess.DEVNULL if quiet_workers and pid else None
-        procs.append(subprocess.Popen([sys.executable, "-m", "mjx_chop.cli", *argv], env=env, stdout=out))
+        procs.append(subprocess.Popen([sys.executable, *program, *argv], env=env, stdout=out))
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    status = 0
+    first_failed: tuple[int, int] | None = None  # (process, status)
     try:
         while any(p.poll() is None for p in procs):
-            failed = [p.returncode for p in procs if p.returncode not in (None, 0)]
-            if failed or (deadline is not None and time.monotonic() > deadline):
-                status = failed[0] if failed else 124
+            failed = [(i, p.returncode) for i, p in enumerate(procs) if p.returncode not in (None, 0)]
+            if failed:
+                first_failed = failed[0]
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                first_failed = (-1, 124)
                 break
             time.sleep(0.2)
     finally:
@@ -258,4 +298,16 @@ def launch_local(argv: Sequence[str], processes: int, threads_per_process: int |
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-    return status or next((p.returncode for p in procs if p.returncode), 0)
+    if first_failed is None:
+        first_failed = next(((i, p.returncode) for i, p in enumerate(procs) if p.returncode), None)
+    if first_failed is None:
+        return 0
+    pid, code = first_failed
+    if pid < 0:
+        print(f"mjx-chop: error: the {processes} processes did not finish within {timeout_s:.0f} s; stopped",
+              file=sys.stderr)
+        return 124
+    how = f"signal {-code}" if code < 0 else f"exit status {code}"
+    print(f"mjx-chop: error: process {pid} of {processes} ended with {how} (its messages above); the others were "
+          "stopped", file=sys.stderr)
+    return code if code > 0 else 1

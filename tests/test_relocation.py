@@ -221,11 +221,12 @@ def test_refusals(env) -> None:
         RelocateRunConfig.from_dict(removed)
 
 
-def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:
-    """A run stopped after one call and resumed ends where an uninterrupted one does; the saved
-    policy reloads (``mjx-chop play``); a folder of another config is refused."""
-    from mjx_chop.jobs.relocate import RelocateRunConfig, play, run_relocate
+def tiny_relocation_run(env: RelocationEnv | None = None):
+    """(env, run config, setup function) of a two-task relocation run with a tiny trainer (the
+    synthetic setup above: no planning, no IK); shared with the two-process test's worker."""
+    from mjx_chop.jobs.relocate import RelocateRunConfig
 
+    env = env or RelocationEnv(RelocationConfig(n_starts=4, impl="c", nthread=1, settle_steps=5))
     grip = _grip(env)
     plans = _plans(env, grip, 2)
 
@@ -237,6 +238,15 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
             ("epochs_per_call", 1), ("num_epochs", 2), ("stagger_starts", False))
     cfg = RelocateRunConfig(train_tasks=2, eval_tasks=2, throw_tasks=0, env=env.config, ppo_changes=tiny, curriculum_first_epochs=1,
                             curriculum_every=1, curriculum_step=10, curriculum_longest=300)
+    return env, cfg, fake_setup
+
+
+def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:
+    """A run stopped after one call and resumed ends where an uninterrupted one does; the saved
+    policy reloads (``mjx-chop play``); a folder of another config is refused."""
+    from mjx_chop.jobs.relocate import play, run_relocate
+
+    _, cfg, fake_setup = tiny_relocation_run(env)
     a, b = tmp_path / "a", tmp_path / "b"
     assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup, sequences=0) == \
         {"stopped_after_calls": 1}

@@ -23,15 +23,17 @@ import jax
 import numpy as np
 
 from mjx_chop import distributed
-from mjx_chop.control.ppo import PPOConfig, cpu_budget, data_parallel
+from mjx_chop.control.ppo import SYNC_MODES, PPOConfig, cpu_budget, data_parallel
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
 from mjx_chop.errors import ConfigError
 from mjx_chop.io import atomic_write_bytes, provenance, write_json
 
-# Relative tolerance of "the same learning curve": the shards sum the gradient in another order
-# and run the policy on their own rows, so float rounding differs (~1e-7), and contact physics
-# amplifies it over epochs; measured differences are reported next to it.
-TOLERANCE = 1e-3
+# Bounds of "the same learning curve" (see ``compare``). The runs differ by float rounding only:
+# the policy runs on a shard's rows (other matrix shapes round differently, ~1e-7) and, with
+# sync "gradients", the minibatch gradient is summed in another order; contact physics and the
+# KL-adaptive step's thresholds amplify that over epochs. A wrong shard slice (two shards drawing
+# the same noise) or a missing reduction moves the first epoch's reward by far more than 1e-5.
+TOLERANCE = {"first_epoch_rel_reward_diff": 1e-5, "max_rel_reward_diff": 1e-2, "param_diff_ratio": 0.25}
 
 
 def bench_config(tiny: bool = False) -> tuple[PPOConfig, TrackingConfig]:
@@ -45,17 +47,18 @@ def bench_config(tiny: bool = False) -> tuple[PPOConfig, TrackingConfig]:
     return cpu_budget(epochs_per_call=2, num_epochs=6, imitation_steps=0), TrackingConfig(impl="c")
 
 
-def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0) -> dict[str, Any]:
+def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0, sync: str = "transitions") -> dict[str, Any]:
     """Train ``ppo.num_epochs`` epochs in this process's layout; every process returns the same
-    record: per-epoch metrics, the final parameters (host arrays) and samples/s of the calls after
-    the first (compile) one."""
+    record: per-epoch metrics, the initial and final parameters (host arrays) and samples/s of
+    the calls after the first (compile) one."""
     from mjx_chop.bench.train import standard_grip
 
     lay = distributed.initialize()
     env = TrackingEnv(tracking)
     grip = standard_grip(env)
-    dp = data_parallel(env, ppo, lay)
+    dp = data_parallel(env, ppo, lay, sync=sync)
     ts = dp.init(jax.random.key(seed), grip)
+    initial = [np.asarray(a) for a in jax.tree.leaves(dp.to_host(ts).params)]
     rewards, timed_s, timed_samples = [], 0.0, 0
     for call in range(ppo.num_epochs // ppo.epochs_per_call):
         t = time.perf_counter()
@@ -67,7 +70,7 @@ def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0) -> dict[str, 
         rewards += [float(r) for r in metrics["reward"]]
     host = dp.to_host(ts)
     return {"reward_per_epoch": np.asarray(rewards), "samples_per_s": timed_samples / timed_s if timed_s else 0.0,
-            "params": [np.asarray(a) for a in jax.tree.leaves(host.params)],
+            "params": [np.asarray(a) for a in jax.tree.leaves(host.params)], "initial_params": initial,
             "processes": lay.num_processes, "shards": lay.shards,
             "threads_per_process": int(os.environ.get("MJX_CHOP_THREADS", os.cpu_count() or 1))}
 
@@ -78,7 +81,8 @@ def save_record(path: str, rec: dict[str, Any]) -> None:
     buf = io.BytesIO()
     np.savez(buf, reward_per_epoch=rec["reward_per_epoch"], samples_per_s=rec["samples_per_s"],
              processes=rec["processes"], shards=rec["shards"], threads_per_process=rec["threads_per_process"],
-             **{f"param_{i}": a for i, a in enumerate(rec["params"])})
+             **{f"param_{i}": a for i, a in enumerate(rec["params"])},
+             **{f"initial_{i}": a for i, a in enumerate(rec["initial_params"])})
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -87,64 +91,86 @@ def load_record(path: str) -> dict[str, Any]:
         n = sum(1 for k in z.files if k.startswith("param_"))
         return {"reward_per_epoch": z["reward_per_epoch"], "samples_per_s": float(z["samples_per_s"]),
                 "processes": int(z["processes"]), "shards": int(z["shards"]),
-                "threads_per_process": int(z["threads_per_process"]), "params": [z[f"param_{i}"] for i in range(n)]}
+                "threads_per_process": int(z["threads_per_process"]), "params": [z[f"param_{i}"] for i in range(n)],
+                "initial_params": [z[f"initial_{i}"] for i in range(n)]}
 
 
-def worker(out: str, tiny: bool = False, seed: int = 0) -> None:
+def worker(out: str, tiny: bool = False, seed: int = 0, sync: str = "transitions") -> None:
     """One process's part (``mjx-chop bench-distributed --worker OUT``); the coordinator writes OUT."""
     ppo, tracking = bench_config(tiny)
-    rec = train(ppo, tracking, seed)
+    rec = train(ppo, tracking, seed, sync)
     if distributed.layout().is_coordinator:
         save_record(out, rec)
     distributed.barrier("bench-distributed done")
 
 
 def compare(single: dict[str, Any], multi: dict[str, Any]) -> dict[str, float | bool]:
-    """Largest relative differences of the training rewards and the parameters; same_result when
-    both are within TOLERANCE."""
+    """How far two runs from the same key and parameters are apart:
+
+    * ``first_epoch_rel_reward_diff`` — the first epoch's training reward (same parameters, so
+      only rounding: the policy runs on other row counts);
+    * ``max_rel_reward_diff`` — the largest relative difference of any epoch's training reward
+      (rounding grows through contact physics and the KL-adaptive step's thresholds);
+    * ``param_diff_ratio`` — ‖θ_single − θ_multi‖ ÷ ‖θ_single − θ_0‖ over all parameters: the
+      runs' distance as a share of how far training moved them.
+
+    ``same_result``: same start and all three within ``TOLERANCE``'s bounds."""
     r1, r2 = single["reward_per_epoch"], multi["reward_per_epoch"]
-    reward_diff = float(np.max(np.abs(r1 - r2) / np.maximum(np.abs(r1), 1e-6))) if len(r1) == len(r2) else np.inf
-    param_diff = max(float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(a))), 1e-6))
-                     for a, b in zip(single["params"], multi["params"]))
-    return {"max_rel_reward_diff": reward_diff, "max_rel_param_diff": param_diff,
-            "same_result": bool(reward_diff <= TOLERANCE and param_diff <= TOLERANCE)}
+    if len(r1) != len(r2):
+        return {"first_epoch_rel_reward_diff": np.inf, "max_rel_reward_diff": np.inf, "param_diff_ratio": np.inf,
+                "same_start": False, "same_result": False}
+    rel = np.abs(r1 - r2) / np.maximum(np.abs(r1), 1e-6)
+    same_start = all(np.array_equal(a, b) for a, b in zip(single["initial_params"], multi["initial_params"]))
+    diff = np.sqrt(sum(float(np.sum((a - b) ** 2)) for a, b in zip(single["params"], multi["params"])))
+    moved = np.sqrt(sum(float(np.sum((a - a0) ** 2)) for a, a0 in zip(single["params"], single["initial_params"])))
+    out = {"first_epoch_rel_reward_diff": float(rel[0]), "max_rel_reward_diff": float(np.max(rel)),
+           "param_diff_ratio": diff / max(moved, 1e-12), "same_start": same_start}
+    out["same_result"] = bool(same_start and all(out[k] <= TOLERANCE[k] for k in TOLERANCE))
+    return out
 
 
 def run(processes: int = 2, out: str | None = "experiments/results/bench_distributed.json", tiny: bool = False,
         command: str = "", timeout_s: float = 1800) -> dict[str, Any]:
     """One process × every core, then ``processes`` × (cores ÷ processes), same config and key."""
     if processes < 2:
-        raise ConfigError(f"--processes={processes} must be ≥ 2 for the comparison")
+        raise ConfigError(f"--compare={processes} must be ≥ 2 (processes of the multi-process run)")
     ppo, tracking = bench_config(tiny)
     if ppo.num_envs % processes or ppo.minibatch_size % processes:
-        raise ConfigError(f"--processes={processes} does not divide the batch ({ppo.num_envs} envs, minibatches of "
+        raise ConfigError(f"--compare={processes} does not divide the batch ({ppo.num_envs} envs, minibatches of "
                           f"{ppo.minibatch_size}); choose a divisor")
     origin = provenance(command, {"ppo": dataclasses.asdict(ppo), "tracking": tracking.to_dict(),
                                   "processes": processes, "tiny": tiny})
     cores = os.cpu_count() or 1
     argv = ["bench-distributed", "--worker"]
+    runs = [("single", 1, cores, "transitions")] + [(sync, processes, max(1, cores // processes), sync)
+                                                      for sync in SYNC_MODES]
     with tempfile.TemporaryDirectory() as tmp:
         recs = {}
-        for n, threads in ((1, cores), (processes, max(1, cores // processes))):
-            path = os.path.join(tmp, f"p{n}.npz")
-            print(f"{n} process(es) × {threads} thread(s) ...", flush=True)
-            status = distributed.launch_local(argv + [path] + (["--tiny"] if tiny else []), n, threads, timeout_s)
+        for name, n, threads, sync in runs:
+            path = os.path.join(tmp, f"{name}.npz")
+            print(f"{n} process(es) × {threads} thread(s){f', sync {sync}' if n > 1 else ''} ...", flush=True)
+            status = distributed.launch_local(argv + [path, "--sync", sync] + (["--tiny"] if tiny else []), n, threads,
+                                              timeout_s)
             if status:
                 raise ConfigError(f"the {n}-process run failed (exit status {status})")
-            recs[n] = load_record(path)
-    single, multi = recs[1], recs[processes]
+            recs[name] = load_record(path)
+    single, multi = recs["single"], recs[SYNC_MODES[0]]
+    others = {sync: {"samples_per_s": recs[sync]["samples_per_s"],
+                     "ratio": recs[sync]["samples_per_s"] / single["samples_per_s"], **compare(single, recs[sync]),
+                     "reward_per_epoch": recs[sync]["reward_per_epoch"].tolist()} for sync in SYNC_MODES}
     result = {"processes": processes, "samples_per_s": multi["samples_per_s"],
               "single_process_samples_per_s": single["samples_per_s"],
               "ratio": multi["samples_per_s"] / single["samples_per_s"],
-              **compare(single, multi), "tolerance": TOLERANCE,
+              **compare(single, multi), "tolerance": TOLERANCE, "sync": SYNC_MODES[0], "by_sync": others,
               "threads_per_process": multi["threads_per_process"], "single_process_threads": single["threads_per_process"],
               "num_envs": ppo.num_envs, "epochs": ppo.num_epochs, "timed_epochs": ppo.num_epochs - ppo.epochs_per_call,
               "reward_per_epoch": {"single": single["reward_per_epoch"].tolist(), "multi": multi["reward_per_epoch"].tolist()},
               "provenance": origin}
     print(f"{processes} processes: {result['samples_per_s']:,.0f} samples/s vs one process "
           f"{result['single_process_samples_per_s']:,.0f} (ratio {result['ratio']:.2f}); same result: "
-          f"{result['same_result']} (rewards within {result['max_rel_reward_diff']:.1e}, parameters "
-          f"{result['max_rel_param_diff']:.1e})", flush=True)
+          f"{result['same_result']} (first epoch's reward within {result['first_epoch_rel_reward_diff']:.1e}, every "
+          f"epoch's {result['max_rel_reward_diff']:.1e}; parameters apart {result['param_diff_ratio']:.2f} of their "
+          f"change)", flush=True)
     if out:
         write_json(result, out)
     return result

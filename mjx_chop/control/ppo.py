@@ -25,6 +25,7 @@ from typing import Any, Callable, NamedTuple
 
 import flax
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import optax
 from brax.training import types as brax_types
@@ -164,6 +165,9 @@ def budget(name: str, **changes: Any) -> PPOConfig:
     return BUDGETS[name](**changes)
 
 
+SYNC_MODES = ("transitions", "gradients")  # what data-parallel shards exchange (see make_train)
+
+
 @flax.struct.dataclass
 class TrainState:
     params: ppo_losses.PPONetworkParams
@@ -207,7 +211,7 @@ class Trainer(NamedTuple):
 
 
 def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomization | None = None,
-               data_axis: str | None = None, data_shards: int = 1) -> Trainer:
+               data_axis: str | None = None, data_shards: int = 1, sync: str = "transitions") -> Trainer:
     """The trainer's pure functions. Every one takes an optional ``physics`` (``PhysicsParams``
     without batch axes: the group's physics, shared by its envs; None → the model's own), so a
     sweep vmaps them over groups of settings. With ``randomize`` each episode draws its env's
@@ -220,22 +224,35 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
     (``TrainState.env_state`` / ``env_physics`` are its own; the rest is replicated); every
     random draw over envs is made at the global size and sliced, so shard i's envs see what envs
     [i·n, (i+1)·n) see in one process. Each epoch's transitions (with their GAE targets, computed
-    per env on its shard) are gathered, every shard permutes them alike and takes its
-    ``minibatch_size / data_shards`` rows of every minibatch; the loss is normalized by the
-    minibatch's global counts and advantage statistics, and the gradients are summed over the
-    axis, so all shards hold the same parameters and follow one process's learning curve up to
-    float summation order. Observation statistics take in the gathered observations. The
-    imitation warm start and ``evaluate`` run whole on every shard (identical results)."""
+    per env on its shard) are gathered and every shard permutes them alike. Then ``sync``:
+
+    * ``"transitions"`` — every shard makes the whole update itself (the same program on the
+      same data: the same parameters everywhere, one collective per epoch);
+    * ``"gradients"`` — each shard takes its ``minibatch_size / data_shards`` rows of every
+      minibatch, the loss is normalized by the minibatch's global count and advantage
+      statistics, and the gradients are summed over the axis (one collective per minibatch).
+
+    Measured on 2 CPU processes over gloo (notes of issue 16): the update is ~3 % of an epoch
+    and each minibatch's all-reduce ~25 ms, so "transitions" is the default; "gradients" is the
+    choice where the update dominates and collectives are cheap (many GPUs on NVLink). Either
+    way every shard holds the same parameters and follows one process's learning curve up to
+    float rounding (the policy runs on a shard's rows only). Observation statistics take in the
+    gathered observations. The imitation warm start and ``evaluate`` run whole on every shard."""
     config.validate()
     c = config
     if data_shards < 1 or (data_axis is None) != (data_shards == 1):
         raise ConfigError(f"data_shards={data_shards} needs data_axis (got {data_axis!r}); one shard without")
-    for value, name in ((c.num_envs, "num_envs"), (c.minibatch_size, "minibatch_size")):
+    if sync not in SYNC_MODES:
+        raise unknown("sync", sync, SYNC_MODES)
+    divided = ((c.num_envs, "num_envs"),) + (((c.minibatch_size, "minibatch_size"),) if sync == "gradients" else ())
+    for value, name in divided:
         if value % data_shards:
             raise ConfigError(f"{name}={value} is not divisible by the {data_shards} data shards "
                               "(processes × local devices); choose a multiple")
     n_local = c.num_envs // data_shards  # envs stepped by this shard
-    mb_local = c.minibatch_size // data_shards  # rows of each minibatch whose gradient this shard takes
+    split_gradients = data_axis is not None and sync == "gradients"
+    # rows of each minibatch whose gradient this shard takes
+    mb_local = c.minibatch_size // data_shards if split_gradients else c.minibatch_size
 
     def local(a: jax.Array, size: int = n_local) -> jax.Array:
         """This shard's slice of an array drawn at the global size (axis 0)."""
@@ -249,8 +266,20 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
             return tree
         return jax.tree.map(lambda a: jax.lax.all_gather(a, data_axis, axis=axis, tiled=True), tree)
 
+    def minibatch_rows(mb: Any) -> Any:
+        """This shard's rows of a minibatch (all of them unless the gradients are split)."""
+        if not split_gradients:
+            return mb
+        return jax.tree.map(lambda a: jax.lax.dynamic_slice_in_dim(
+            a, jax.lax.axis_index(data_axis) * mb_local, mb_local, axis=0), mb)
+
     def summed(tree: Any) -> Any:
-        return tree if data_axis is None else jax.lax.psum(tree, data_axis)
+        """The minibatch's gradient tree summed over the shards (split gradients), as one flat
+        vector: one collective, not one per leaf (over gloo each costs a round trip)."""
+        if not split_gradients:
+            return tree
+        flat, unravel = jax.flatten_util.ravel_pytree(tree)
+        return unravel(jax.lax.psum(flat, data_axis))
     if randomize is not None:
         randomize.validate()
     obs_size, act_size = env.observation_size, env.action_size
@@ -519,8 +548,7 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
 
             def minibatch(carry, mb):
                 params, opt_state, lr_scale = carry
-                (_, metrics), grads = grad_fn(params, normalizer, jax.tree.map(lambda a: local(a, mb_local), mb),
-                                              minibatch_stats(mb))
+                (_, metrics), grads = grad_fn(params, normalizer, minibatch_rows(mb), minibatch_stats(mb))
                 grads, metrics = summed((grads, metrics))
                 updates, opt_state = optimizer.update(grads, opt_state, params)
                 # Adam's step is proportional to its learning rate: scaling the policy's update
@@ -635,10 +663,11 @@ def _state_sharded_fields(ts: TrainState) -> tuple[str, ...]:
     return ("env_state",) + (("env_physics",) if ts.env_physics is not None else ())
 
 
-def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: DomainRandomization | None = None
-                  ) -> DataParallel:
+def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: DomainRandomization | None = None,
+                  sync: str = "transitions") -> DataParallel:
     """The trainer for ``layout`` (``mjx_chop.distributed.Layout``): ``config.num_envs`` is the
-    global batch, split over ``layout.shards`` devices of all processes (see ``make_train``)."""
+    global batch, split over ``layout.shards`` devices of all processes (see ``make_train`` for
+    ``sync``)."""
     if layout.shards == 1:
         tr = make_train(env, config, randomize)
         return DataParallel(trainer=tr, layout=layout, init=jax.jit(tr.init), run_epochs=jax.jit(tr.run_epochs))
@@ -646,7 +675,7 @@ def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: D
 
     from mjx_chop.distributed import DATA_AXIS
 
-    tr = make_train(env, config, randomize, DATA_AXIS, layout.shards)
+    tr = make_train(env, config, randomize, DATA_AXIS, layout.shards, sync)
     rep, dat = P(), P(DATA_AXIS)
     state_spec = TrainState(params=rep, opt_state=rep, normalizer=rep, env_state=dat,
                             env_physics=dat if randomize is not None else None, first_states=rep, key=rep,

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_chop import distributed
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, save_figure, save_gif, write_json
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
@@ -330,6 +331,31 @@ def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], e
                 r.update_scene(d, cam)
                 frames.append(stamp_label(r.render(), f"{label} t={t / 100:.2f}s"))
     return save_gif(path, frames, every / 100 * 2)
+
+
+def run_grip_all(configs: list[GripRunConfig], out: str, overwrite: bool = False,
+                 log: Callable[[str], None] = print) -> list[tuple]:
+    """The BO of every style (one config each), then their comparison (``comparison.png`` /
+    ``.csv`` under ``out``); returns ``compare_styles``' rows. Several processes
+    (``mjx-chop --processes N grip-all``) split the styles round-robin, each running its own in
+    ``out/STYLE`` (one machine or a shared filesystem) with its own compiled pipeline; the
+    coordinator then reads every style's history and draws the comparison (the other processes
+    return []). A style's run folder does not depend on the process count, so an interrupted
+    run resumes on any number of processes."""
+    lay = distributed.layout()
+    pipe = None
+    dirs = {cfg.style: os.path.join(out, run_dir_name(parse_style(cfg.style))) for cfg in configs}
+    for cfg in lay.mine(configs):
+        pipe = pipe or GripPipeline(cfg.tracking, cfg.resolved_ppo(), cfg.bo.batch)
+        log(f"=== style ({cfg.style}) {parse_style(cfg.style).name or ''}"
+            + (f" [process {lay.process_id}]" if lay.num_processes > 1 else ""))
+        run_grip(cfg, dirs[cfg.style], overwrite=overwrite, pipeline=pipe, log=log)
+    distributed.barrier("grip-all: every style done")
+    if not lay.is_coordinator:
+        return []
+    results = {cfg.style: load_checkpoint(dirs[cfg.style], cfg) for cfg in configs}
+    return compare_styles(results, os.path.join(out, "comparison.png"), os.path.join(out, "comparison.csv"),
+                          configs[0].resolved_ppo().samples_per_epoch)
 
 
 def compare_styles(results: dict[str, list[dict]], path_png: str, path_csv: str, samples_per_epoch: int) -> list[tuple]:

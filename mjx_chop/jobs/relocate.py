@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_chop.control.opening import OpeningSearch, search_opening
-from mjx_chop.control.ppo import PPOConfig, cpu_budget, make_train, paper_budget
+from mjx_chop import distributed
+from mjx_chop.control.ppo import PPOConfig, cpu_budget, data_parallel, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
                                          check_settled_grip, search_close_direction, search_drive_direction, curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len)
@@ -437,10 +438,12 @@ def evaluate_sequences(config: RelocateRunConfig, env: RelocationEnv, grip: Relo
 
 
 @functools.lru_cache(maxsize=4)
-def _program(env: RelocationEnv, ppo: PPOConfig):
-    """(cached per env and PPO config) the trainer and its jitted init, epochs and batched reset."""
-    tr = make_train(env, ppo)
-    return tr, jax.jit(tr.init), jax.jit(tr.run_epochs), jax.jit(jax.vmap(env.reset, in_axes=(0, None, 0, None)))
+def _program(env: RelocationEnv, ppo: PPOConfig, lay: distributed.Layout | None = None):
+    """(cached per env, PPO config and layout) the trainer, its data-parallel init and epochs on
+    ``lay`` (default: this process's layout; one process: the plain jitted trainer) and the
+    jitted batched reset."""
+    dp = data_parallel(env, ppo, lay or distributed.layout())
+    return dp.trainer, dp, jax.jit(jax.vmap(env.reset, in_axes=(0, None, 0, None)))
 
 
 def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = None,
@@ -471,6 +474,11 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     if sequences < 0:
         raise ConfigError(f"sequences={sequences} must be ≥ 0")
     config.validate()
+    lay = distributed.layout()
+    ppo = config.ppo()
+    if ppo.num_envs % lay.shards or ppo.minibatch_size % lay.shards:
+        raise ConfigError(f"{lay.num_processes} processes ({lay.shards} data shards) do not divide the batch "
+                          f"({ppo.num_envs} envs, minibatches of {ppo.minibatch_size}); choose a divisor")
     origin = provenance(command, config.to_dict())
     os.makedirs(out_dir, exist_ok=True)
     cfg_path = os.path.join(out_dir, "config.json")
@@ -487,35 +495,45 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
             same = False
         if not same:
             raise ConfigError(f"{out_dir} holds a run with another config; pass --overwrite to start over")
-    write_json(config.to_dict(), cfg_path)
+    # Several processes (``mjx-chop --processes N``): the coordinator writes the run folder, the
+    # others read it after it (one machine or a shared filesystem); all of them train, the
+    # coordinator evaluates and writes the results.
+    distributed.barrier("relocate: config read")
+    if lay.is_coordinator:
+        write_json(config.to_dict(), cfg_path)
     t_start = time.perf_counter()
     setup_path = os.path.join(out_dir, SETUP)
-    if os.path.exists(setup_path) and not overwrite:
+    if lay.is_coordinator:
+        if os.path.exists(setup_path) and not overwrite:
+            s = load_setup(setup_path, config)
+        else:
+            s = make_setup(config, progress)
+            save_setup(setup_path, s)
+    distributed.barrier("relocate: setup written")
+    if not lay.is_coordinator:
         s = load_setup(setup_path, config)
-    else:
-        s = make_setup(config, progress)
-        save_setup(setup_path, s)
+        progress = False
     env = s["env"]
     key = jax.random.key(config.seed)
     train_tasks = make_tasks(env, s["grip"], s["train_plans"], jax.random.fold_in(key, 1))
     eval_tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(key, 2))
     t = time.perf_counter()
-    open_loop = evaluate(env, eval_tasks)
+    open_loop = evaluate(env, eval_tasks) if lay.is_coordinator else None
     open_loop_s = time.perf_counter() - t
     if progress:
         print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {open_loop['success_rate']:.2f}, "
               f"reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
-    ppo = config.ppo()
-    tr, init, run_epochs, reset_all = _program(env, ppo)
-    ts = init(jax.random.fold_in(key, 3), train_tasks)
+    tr, dp, reset_all = _program(env, ppo, lay)
+    ts = dp.init(jax.random.fold_in(key, 3), train_tasks)
     history: list[dict] = []
     ckpt = os.path.join(out_dir, CHECKPOINT)
     done_calls = 0
-    if os.path.exists(ckpt) and not overwrite:
-        ts, extra = load_state(ckpt, ts)
+    if os.path.exists(ckpt) and not overwrite:  # written by any layout: the state on disk is global
+        host, extra = load_state(ckpt, ts)
+        ts = dp.from_host(host)
         history, done_calls = extra["history"], int(extra["calls"])
         if progress:
-            print(f"resumed from {ckpt} after {done_calls} calls (epoch {int(ts.epoch)})", flush=True)
+            print(f"resumed from {ckpt} after {done_calls} calls (epoch {int(host.epoch)})", flush=True)
     n_calls = ppo.num_epochs // ppo.epochs_per_call
     t_train = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
     for call in range(done_calls, n_calls):
@@ -527,20 +545,26 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         train_tasks = draw_starts(env, with_episode_len(train_tasks, length), jax.random.fold_in(key, 100 + call))
         first = reset_all(jax.random.split(jax.random.fold_in(key, 200 + call), env.n_maneuvers), train_tasks,
                           jnp.arange(env.n_maneuvers), None)
-        ts = ts.replace(first_states=first)
-        ts, metrics = run_epochs(ts, train_tasks)
-        metrics = jax.tree.map(np.asarray, metrics)
+        ts = ts.replace(first_states=dp.replicate(first))
+        ts, metrics = dp.run_epochs(ts, train_tasks)
+        metrics = distributed.to_host(metrics)
         wall = time.perf_counter() - t_train
         steps = int(metrics["env_steps"][-1])
-        row = {"epoch": int(ts.epoch), "env_steps": steps, "wall_s": wall, "episode_len": length,
+        row = {"epoch": (call + 1) * ppo.epochs_per_call, "env_steps": steps, "wall_s": wall, "episode_len": length,
                "reward_per_step": float(np.mean(metrics["reward"])), "lost_per_step": float(np.mean(metrics["lost"]))}
         history.append(row)
-        save_state(ckpt, ts, {"history": history, "calls": call + 1})
+        host = dp.to_host(ts)  # every process takes part in the gather
+        if lay.is_coordinator:
+            save_state(ckpt, host, {"history": history, "calls": call + 1})
+        distributed.barrier("relocate: checkpoint written")
         if progress:
             eta = wall / (call + 1) * (n_calls - call - 1)
             print(f"epoch {row['epoch']:4d}/{ppo.num_epochs}  {steps / wall:,.0f} samples/s  episode {length}  "
                   f"reward/step {row['reward_per_step']:.4f}  lost/step {row['lost_per_step']:.4f}  ETA {eta:.0f} s", flush=True)
     train_s = time.perf_counter() - t_train
+    ts = dp.to_host(ts)
+    if not lay.is_coordinator:
+        return {"process": lay.process_id, "train_wall_s": train_s}
 
     save_policy(os.path.join(out_dir, POLICY), ts.normalizer, ts.params)
     t_eval = time.perf_counter()

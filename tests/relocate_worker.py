@@ -1,0 +1,25 @@
+"""One process of the two-process relocation test (tests/test_distributed.py): the synthetic
+setup of tests/test_relocation.py, one jitted call of ``run_relocate``, then stop (checkpoint)."""
+from __future__ import annotations
+
+import sys
+
+import mjx_chop  # noqa: F401  (XLA flags before jax starts)
+from mjx_chop import distributed
+
+distributed.initialize()  # before any array: the CPU collectives are chosen at backend start
+
+import test_relocation as tr  # noqa: E402
+
+
+def main(out_dir: str) -> int:
+    from mjx_chop.jobs.relocate import run_relocate
+
+    env, cfg, fake_setup = tr.tiny_relocation_run()
+    rec = run_relocate(cfg, out_dir, out_dir + "/res", progress=False, stop_after=1, make_setup=fake_setup, sequences=0)
+    assert rec == {"stopped_after_calls": 1}, rec
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))

@@ -1,0 +1,168 @@
+"""Several processes (issue 16): data-parallel PPO over JAX's distributed runtime on 127.0.0.1.
+
+The two-process runs start real processes (``mjx_chop.distributed.launch_local``), bounded in
+time, and exit by themselves; the one-process reference runs here.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+from jax.sharding import Mesh
+
+from mjx_chop import distributed
+from mjx_chop.bench import distributed as bench_distributed
+from mjx_chop.control.ppo import SYNC_MODES, data_parallel, make_train
+from mjx_chop.control.tracking import TrackingEnv
+from mjx_chop.errors import ConfigError
+
+from conftest import TINY_PPO, TINY_TRACKING  # noqa: E402
+
+TWO_PROCESS_TIMEOUT_S = 300
+
+
+@pytest.fixture(scope="module")
+def env() -> TrackingEnv:
+    return TrackingEnv(TINY_TRACKING)
+
+
+def _cli(*args: str, env_vars: dict | None = None, timeout: float = TWO_PROCESS_TIMEOUT_S) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MJX_CHOP_DISTRIBUTED")
+           and k not in (distributed.ENV_COORDINATOR, distributed.ENV_NUM_PROCESSES, distributed.ENV_PROCESS_ID)}
+    env.update(env_vars or {})
+    return subprocess.run([sys.executable, "-m", "mjx_chop.cli", *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_the_bench_config_is_the_suites_tiny_trainer() -> None:
+    """The two-process test trains the suite's shared tiny shapes (one compile cache for all)."""
+    ppo, tracking = bench_distributed.bench_config(tiny=True)
+    assert ppo == TINY_PPO and tracking == TINY_TRACKING
+
+
+@pytest.fixture(scope="module")
+def one_process_runs() -> tuple[dict, dict]:
+    """The tiny trainer in this process: seed 0 (the reference) and seed 1."""
+    return bench_distributed.train(TINY_PPO, TINY_TRACKING), bench_distributed.train(TINY_PPO, TINY_TRACKING, seed=1)
+
+
+@pytest.mark.parametrize("sync", SYNC_MODES)
+def test_two_processes_follow_the_one_process_learning_curve(tmp_path, sync, one_process_runs) -> None:
+    """Same global batch, same key: two processes × 2 envs each vs one process × 4 envs give the
+    same rewards per epoch and parameters whose distance is a small share of how far training
+    moved them (``bench.distributed.compare``); a wrong shard slice, a missing reduction or
+    per-shard statistics would not."""
+    single, other = one_process_runs
+    out = tmp_path / "two.npz"
+    status = distributed.launch_local(["bench-distributed", "--worker", str(out), "--tiny", "--sync", sync], 2, 1,
+                                      timeout_s=TWO_PROCESS_TIMEOUT_S)
+    assert status == 0
+    multi = bench_distributed.load_record(str(out))
+    assert (multi["processes"], multi["shards"], single["processes"]) == (2, 2, 1)
+    cmp = bench_distributed.compare(single, multi)
+    assert cmp["same_result"], cmp
+    # the first epoch's bound tells random streams apart (what a wrong shard slice would give)
+    tol = bench_distributed.TOLERANCE["first_epoch_rel_reward_diff"]
+    assert bench_distributed.compare(single, other)["first_epoch_rel_reward_diff"] > 10 * tol
+
+
+def _grip(env):
+    from mjx_chop.bench.train import standard_grip
+
+    return standard_grip(env)
+
+
+def test_batch_that_the_shards_do_not_divide_is_refused(env) -> None:
+    with pytest.raises(ConfigError, match="num_envs=4 is not divisible by the 3 data shards"):
+        make_train(env, TINY_PPO, data_axis="data", data_shards=3)
+    with pytest.raises(ConfigError, match="minibatch_size=30 is not divisible by the 4 data shards"):
+        make_train(env, dataclasses.replace(TINY_PPO, minibatch_size=30, num_envs=8, unroll_length=15),
+                   data_axis="data", data_shards=4, sync="gradients")
+    make_train(env, dataclasses.replace(TINY_PPO, minibatch_size=30, num_envs=8, unroll_length=15),
+               data_axis="data", data_shards=4)  # whole minibatches on every shard: no split needed
+    with pytest.raises(ConfigError, match="sync"):
+        make_train(env, TINY_PPO, data_axis="data", data_shards=2, sync="params")
+    lay = distributed.Layout(0, 1, Mesh(np.array(jax.devices()[:1]), (distributed.DATA_AXIS,)))
+    assert data_parallel(env, TINY_PPO, lay).layout.shards == 1
+
+
+def test_a_coordinator_that_does_not_answer_is_a_clear_error() -> None:
+    """Process 1 of 2 pointed at a port nobody serves: one error line naming it, exit 2."""
+    port = distributed.free_port()
+    r = _cli("bench-distributed", "--worker", "/nonexistent.npz", "--tiny",
+             env_vars={distributed.ENV_COORDINATOR: f"127.0.0.1:{port}", distributed.ENV_NUM_PROCESSES: "2",
+                       distributed.ENV_PROCESS_ID: "1", distributed.ENV_TIMEOUT: "3"}, timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert f"could not join the distributed run at 127.0.0.1:{port} as process 1 of 2" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_processes_flag_refusals() -> None:
+    r = _cli("--processes", "2", "models", timeout=60)
+    assert r.returncode == 2 and "'models' runs on one process" in r.stderr
+    r = _cli("--processes", "0", "relocate", timeout=60)
+    assert r.returncode == 2 and "--processes=0 must be ≥ 1" in r.stderr
+    r = _cli("bench-distributed", "--compare", "3", "--tiny", timeout=60)
+    assert r.returncode == 2 and "--compare=3 does not divide the batch" in r.stderr
+    r = _cli("relocate", env_vars={distributed.ENV_COORDINATOR: "127.0.0.1:1"}, timeout=60)
+    assert r.returncode == 2 and "MJX_CHOP_NUM_PROCESSES is not" in r.stderr
+
+
+def test_work_items_split_round_robin_over_processes() -> None:
+    mesh = Mesh(np.array(jax.devices()[:1]), (distributed.DATA_AXIS,))
+    items = list("abcdefg")
+    shares = [distributed.Layout(p, 3, mesh).mine(items) for p in range(3)]
+    assert shares == [["a", "d", "g"], ["b", "e"], ["c", "f"]]
+    assert sorted(sum(shares, [])) == items
+
+
+def test_a_two_process_relocation_checkpoint_resumes_in_one_process(tmp_path) -> None:
+    """Two processes train the first call of a relocation run and checkpoint (the coordinator
+    writes the run folder); one process resumes it and ends where an uninterrupted one-process
+    run ends (rewards and the held-out score equal to float rounding): the state on disk is the
+    global one, whatever layout wrote it."""
+    from test_relocation import tiny_relocation_run
+
+    from mjx_chop.jobs.relocate import run_relocate
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    worker = os.path.join(os.path.dirname(__file__), "relocate_worker.py")
+    assert distributed.launch_local([str(a)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    assert (a / "checkpoint.npz").exists() and not (a / "res" / "eval.json").exists()
+    _, cfg, fake_setup = tiny_relocation_run()
+    resumed = run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    straight = run_relocate(cfg, str(b), str(b / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    np.testing.assert_allclose([r["reward_per_step"] for r in resumed["history"]],
+                               [r["reward_per_step"] for r in straight["history"]], rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
+    np.testing.assert_allclose(resumed["policy"]["reward_per_step"], straight["policy"]["reward_per_step"],
+                               rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
+
+
+def test_grip_all_splits_the_styles_over_two_processes(tmp_path) -> None:
+    """Each of two processes runs one style's BO; the coordinator's comparison holds both; the
+    same folder then reads as finished in one process (nothing retrained: same histories)."""
+    import json
+
+    from grip_all_worker import configs
+
+    from mjx_chop.jobs.grip import run_grip_all
+
+    worker = os.path.join(os.path.dirname(__file__), "grip_all_worker.py")
+    assert distributed.launch_local([str(tmp_path)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    table = (tmp_path / "comparison.csv").read_text()
+    cfgs = configs()
+    for cfg in cfgs:
+        assert cfg.style in table
+    histories = {p.name: json.loads((p / "checkpoint.json").read_text())["history"]
+                 for p in tmp_path.iterdir() if (p / "checkpoint.json").exists()}
+    assert len(histories) == 2 and all(len(h) == 1 for h in histories.values())
+    rows = run_grip_all(cfgs, str(tmp_path), log=lambda s: None)
+    assert {r[0] for r in rows} == {c.style for c in cfgs}
+    again = {p.name: json.loads((p / "checkpoint.json").read_text())["history"] for p in tmp_path.iterdir()
+             if (p / "checkpoint.json").exists()}
+    assert again == histories
