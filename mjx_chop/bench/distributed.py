@@ -2,9 +2,9 @@
 
 ``mjx-chop bench-distributed [--processes 2]`` → ``experiments/results/bench_distributed.json``.
 The tracking trainer (standard style's IK grip at default x, the cpu budget's batch: 256 envs ×
-32 steps, minibatches of 1024) runs the same epochs twice from the same key: once as one process
-with every core on the native backend's threads, once as N processes on 127.0.0.1 with the cores
-split between them (``mjx_chop.distributed.launch_local``), each stepping 256 / N envs, gradients
+32 steps, minibatches of 1024, 10 epochs) runs the same epochs from the same key: as one process
+with every core on the native backend's threads (before and after the others), and as N
+processes on 127.0.0.1 with the cores split between them, once per ``sync`` mode (``mjx_chop.distributed.launch_local``), each stepping 256 / N envs, gradients
 and observation statistics reduced over gloo. Reported: samples/s of both (after compile, the
 first call excluded), their ratio, and whether the N-process run followed the same learning
 curve (per-epoch training reward and the final parameters within ``TOLERANCE``).
@@ -44,7 +44,7 @@ def bench_config(tiny: bool = False) -> tuple[PPOConfig, TrackingConfig]:
                         updates_per_epoch=1, hidden=(32, 32), lr_policy=3e-4, lr_value=1e-3, sigma_start=0.05,
                         sigma_end=0.01, sigma_decay_steps=128)
         return ppo, TrackingConfig(impl="c", episode_steps=20)
-    return cpu_budget(epochs_per_call=2, num_epochs=6, imitation_steps=0), TrackingConfig(impl="c")
+    return cpu_budget(epochs_per_call=2, num_epochs=10, imitation_steps=0), TrackingConfig(impl="c")
 
 
 def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0, sync: str = "transitions") -> dict[str, Any]:
@@ -142,8 +142,10 @@ def run(processes: int = 2, out: str | None = "experiments/results/bench_distrib
                                   "processes": processes, "tiny": tiny})
     cores = os.cpu_count() or 1
     argv = ["bench-distributed", "--worker"]
-    runs = [("single", 1, cores, "transitions")] + [(sync, processes, max(1, cores // processes), sync)
-                                                      for sync in SYNC_MODES]
+    # the one-process run before and after the others: the machine's speed drifts (±30 %), so the
+    # reference is the mean of two runs that bracket them in time
+    runs = ([("single", 1, cores, "transitions")] + [(sync, processes, max(1, cores // processes), sync)
+                                                     for sync in SYNC_MODES] + [("single_after", 1, cores, "transitions")])
     with tempfile.TemporaryDirectory() as tmp:
         recs = {}
         for name, n, threads, sync in runs:
@@ -155,11 +157,15 @@ def run(processes: int = 2, out: str | None = "experiments/results/bench_distrib
                 raise ConfigError(f"the {n}-process run failed (exit status {status})")
             recs[name] = load_record(path)
     single, multi = recs["single"], recs[SYNC_MODES[0]]
+    single_rates = [recs["single"]["samples_per_s"], recs["single_after"]["samples_per_s"]]
+    single = dict(single, samples_per_s=float(np.mean(single_rates)))
+    if not compare(recs["single"], recs["single_after"])["first_epoch_rel_reward_diff"] == 0:
+        raise ConfigError("two one-process runs of the same config differ: the trainer is not deterministic here")
     others = {sync: {"samples_per_s": recs[sync]["samples_per_s"],
                      "ratio": recs[sync]["samples_per_s"] / single["samples_per_s"], **compare(single, recs[sync]),
                      "reward_per_epoch": recs[sync]["reward_per_epoch"].tolist()} for sync in SYNC_MODES}
     result = {"processes": processes, "samples_per_s": multi["samples_per_s"],
-              "single_process_samples_per_s": single["samples_per_s"],
+              "single_process_samples_per_s": single["samples_per_s"], "single_process_runs_samples_per_s": single_rates,
               "ratio": multi["samples_per_s"] / single["samples_per_s"],
               **compare(single, multi), "tolerance": TOLERANCE, "sync": SYNC_MODES[0], "by_sync": others,
               "threads_per_process": multi["threads_per_process"], "single_process_threads": single["threads_per_process"],
