@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness tracking-learns sweep clean
+.PHONY: install demo test models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -38,11 +38,12 @@ poses: $(STAMP)
 
 BUDGET ?= cpu
 SEED ?= 0
+PROCESSES ?= 1
 grip: $(STAMP)
 	$(BIN)/mjx-chop grip $(STYLE) --budget $(BUDGET) --seed $(SEED)
 
 grip-all: $(STAMP)
-	$(BIN)/mjx-chop grip-all --budget $(BUDGET) --seed $(SEED)
+	$(BIN)/mjx-chop --processes $(PROCESSES) grip-all --budget $(BUDGET) --seed $(SEED)
 
 PLAN_ARGS ?= --sequence 3 --gif
 plan: $(STAMP)
@@ -66,6 +67,9 @@ bench-ik: $(STAMP)
 bench-robustness: $(STAMP)
 	$(BIN)/mjx-chop bench-robustness
 
+bench-distributed: $(STAMP)
+	$(BIN)/mjx-chop bench-distributed
+
 PARAM ?= solimp
 VALUES ?=
 TASK ?= grip
@@ -74,7 +78,7 @@ sweep: $(STAMP)
 	$(BIN)/mjx-chop sweep --param $(PARAM) $(if $(VALUES),--values '$(VALUES)') --task $(TASK) --seeds $(SEEDS) --budget $(BUDGET) --results experiments/results/sweeps/$(PARAM)
 
 relocate: $(STAMP)
-	$(BIN)/mjx-chop relocate --style $(STYLE) --budget $(BUDGET) --seed $(SEED)
+	$(BIN)/mjx-chop --processes $(PROCESSES) relocate --style $(STYLE) --budget $(BUDGET) --seed $(SEED)
 
 tracking-learns: $(STAMP)
 	$(BIN)/mjx-chop tracking-learns --budget $(BUDGET) --seed $(SEED)

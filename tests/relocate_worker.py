@@ -1,5 +1,6 @@
 """One process of the two-process relocation test (tests/test_distributed.py): the synthetic
-setup of tests/test_relocation.py, one jitted call of ``run_relocate``, then stop (checkpoint)."""
+setup of tests/test_relocation.py; ``run_relocate``'s first jitted call then stop (checkpoint), or
+the rest of the run resumed from that checkpoint."""
 from __future__ import annotations
 
 import sys
@@ -12,14 +13,19 @@ distributed.initialize()  # before any array: the CPU collectives are chosen at 
 import test_relocation as tr  # noqa: E402
 
 
-def main(out_dir: str) -> int:
+def main(out_dir: str, part: str) -> int:
+    """part "first": train the first call and stop (checkpoint); "rest": resume to the end."""
     from mjx_chop.jobs.relocate import run_relocate
 
     env, cfg, fake_setup = tr.tiny_relocation_run()
-    rec = run_relocate(cfg, out_dir, out_dir + "/res", progress=False, stop_after=1, make_setup=fake_setup, sequences=0)
-    assert rec == {"stopped_after_calls": 1}, rec
+    rec = run_relocate(cfg, out_dir, out_dir + "/res", progress=False, stop_after=1 if part == "first" else None,
+                       make_setup=fake_setup, sequences=0)
+    if part == "first":
+        assert rec == {"stopped_after_calls": 1}, rec
+    else:
+        assert ("policy_success" in rec) == distributed.layout().is_coordinator, rec
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    sys.exit(main(sys.argv[1], sys.argv[2]))

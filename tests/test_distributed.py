@@ -121,26 +121,35 @@ def test_work_items_split_round_robin_over_processes() -> None:
     assert sorted(sum(shares, [])) == items
 
 
-def test_a_two_process_relocation_checkpoint_resumes_in_one_process(tmp_path) -> None:
+def test_a_two_process_relocation_checkpoint_resumes_on_one_or_two_processes(tmp_path) -> None:
     """Two processes train the first call of a relocation run and checkpoint (the coordinator
-    writes the run folder); one process resumes it and ends where an uninterrupted one-process
-    run ends (rewards and the held-out score equal to float rounding): the state on disk is the
-    global one, whatever layout wrote it."""
+    writes the run folder); a copy resumes in one process, the original on two processes; both end
+    where an uninterrupted one-process run ends (rewards and the held-out score equal to float
+    rounding): the state on disk is the global one, whatever layout wrote or reads it."""
+    import shutil
+
     from test_relocation import tiny_relocation_run
 
     from mjx_chop.jobs.relocate import run_relocate
 
-    a, b = tmp_path / "a", tmp_path / "b"
+    a, a1, b = tmp_path / "a", tmp_path / "a1", tmp_path / "b"
     worker = os.path.join(os.path.dirname(__file__), "relocate_worker.py")
-    assert distributed.launch_local([str(a)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    assert distributed.launch_local([str(a), "first"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
     assert (a / "checkpoint.npz").exists() and not (a / "res" / "eval.json").exists()
+    shutil.copytree(a, a1)
     _, cfg, fake_setup = tiny_relocation_run()
-    resumed = run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    on_one = run_relocate(cfg, str(a1), str(a1 / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    assert distributed.launch_local([str(a), "rest"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    import json
+
+    on_two = json.loads((a / "res" / "eval.json").read_text())
     straight = run_relocate(cfg, str(b), str(b / "res"), progress=False, make_setup=fake_setup, sequences=0)
-    np.testing.assert_allclose([r["reward_per_step"] for r in resumed["history"]],
-                               [r["reward_per_step"] for r in straight["history"]], rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
-    np.testing.assert_allclose(resumed["policy"]["reward_per_step"], straight["policy"]["reward_per_step"],
-                               rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
+    tol = bench_distributed.TOLERANCE["max_rel_reward_diff"]
+    for resumed in (on_one, on_two):
+        np.testing.assert_allclose([r["reward_per_step"] for r in resumed["history"]],
+                                   [r["reward_per_step"] for r in straight["history"]], rtol=tol)
+        np.testing.assert_allclose(resumed["policy"]["reward_per_step"], straight["policy"]["reward_per_step"], rtol=tol)
+    assert len(on_two["history"]) == len(straight["history"]) == 2
 
 
 def test_grip_all_splits_the_styles_over_two_processes(tmp_path) -> None:
