@@ -175,3 +175,36 @@ def test_grip_all_splits_the_styles_over_two_processes(tmp_path) -> None:
     again = {p.name: json.loads((p / "checkpoint.json").read_text())["history"] for p in tmp_path.iterdir()
              if (p / "checkpoint.json").exists()}
     assert again == histories
+
+
+def test_sweep_groups_split_over_two_processes_and_resume_on_one(tmp_path) -> None:
+    """The tiny impratio sweep's two groups train one per process (one program each) for the first
+    call; the checkpoint resumes in one process and ends where the one-process sweep ends."""
+    import json
+
+    from test_sweep import TINY
+
+    from mjx_chop.jobs.sweep import SweepProgram, run_sweep
+
+    worker = os.path.join(os.path.dirname(__file__), "sweep_worker.py")
+    assert distributed.launch_local([str(tmp_path / "part"), "1"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S,
+                                    program=(worker,)) == 0
+    assert (tmp_path / "part" / "checkpoint.npz").exists() and not (tmp_path / "part" / "sweep.json").exists()
+    prog = SweepProgram(TINY)
+    straight = run_sweep(TINY, str(tmp_path / "one"), throughput=False, log=lambda m: None, program=prog)
+    resumed = run_sweep(TINY, str(tmp_path / "part"), throughput=False, log=lambda m: None, program=prog)
+    # the first call was trained by the two processes, one group each
+    np.testing.assert_allclose(resumed["curves"]["train_reward"][0], straight["curves"]["train_reward"][0], rtol=1e-5)
+    np.testing.assert_allclose(resumed["final_scores"], straight["final_scores"],
+                               rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
+    # the two settings are told apart (each process trained its own physics, not the same one twice)
+    assert abs(resumed["curves"]["train_reward"][0][0] - resumed["curves"]["train_reward"][0][1]) > 1e-4
+    with pytest.raises(ConfigError, match="2 groups .* cannot be split over 3 data shards"):
+        SweepProgram(TINY, distributed.Layout(0, 3, _FakeMesh(3)))
+
+
+class _FakeMesh:
+    """Stands in for a mesh of ``size`` devices (only its size is read before the refusal)."""
+
+    def __init__(self, size: int):
+        self.size = size

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mjx_chop import distributed
 from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import Grip, TrackingConfig, TrackingEnv, maneuver_scene
 from mjx_chop.errors import ConfigError, unknown
@@ -201,9 +202,16 @@ class SweepProgram:
     """Host-side: the env, the grip, the stacked physics of the G groups and the jitted vmapped
     trainer functions (compiled once per sweep)."""
 
-    def __init__(self, config: SweepConfig):
+    def __init__(self, config: SweepConfig, layout: distributed.Layout | None = None):
+        """``layout`` (default: this process's): with several processes or devices the G groups
+        are split over them (each steps and trains its own groups; G must be a multiple of the
+        shard count) and the program's arrays are global."""
         config.validate()
         self.config = config
+        lay = self.layout = layout or distributed.layout()
+        if config.n_groups % lay.shards:
+            raise ConfigError(f"{config.n_groups} groups (values × seeds) cannot be split over {lay.shards} data "
+                              f"shards ({lay.num_processes} processes); choose a process count that divides it")
         self.values = parse_values(config.param, list(config.values))
         self.env = TrackingEnv(config.tracking())
         self.grip: Grip = default_grip(self.env, config.style, config.hand_reference)
@@ -214,15 +222,38 @@ class SweepProgram:
         self.physics = jax.tree.map(lambda *a: jnp.stack(a), *groups)
         self.keys = jnp.stack([jax.random.key(s) for _ in self.values for s in config.seeds])
         tr = self.trainer
-        self.init = jax.jit(jax.vmap(tr.init, in_axes=(0, None, 0)))
         self.traces = 0  # traces of the training program = its compiles (one per sweep)
+        v_init = jax.vmap(tr.init, in_axes=(0, None, 0))
+        v_run = jax.vmap(tr.run_epochs, in_axes=(0, None, 0))
+        v_eval = jax.vmap(tr.evaluate, in_axes=(0, 0, None, 0))
+        if lay.shards > 1:  # groups split over the mesh: shard i vmaps over its G / shards groups
+            from jax.sharding import PartitionSpec as P
+
+            g, r = P(distributed.DATA_AXIS), P()
+
+            def over_groups(fn, in_specs, out_specs):
+                return jax.shard_map(fn, mesh=lay.mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
+
+            v_init = over_groups(v_init, (g, r, g), g)
+            v_run = over_groups(v_run, (g, r, g), (g, g))
+            v_eval = over_groups(v_eval, (g, g, r, g), g)
+            self.physics = distributed.sharded(distributed.to_host(self.physics), lay)
+            self.keys = distributed.sharded(distributed.to_host(self.keys), lay)
+            self.grip = distributed.replicated(distributed.to_host(self.grip), lay)
 
         def run_epochs(state, grip, physics):
             self.traces += 1
-            return jax.vmap(tr.run_epochs, in_axes=(0, None, 0))(state, grip, physics)
+            return v_run(state, grip, physics)
 
+        self.init = jax.jit(v_init)
         self.run_epochs = jax.jit(run_epochs)
-        self.evaluate = jax.jit(jax.vmap(tr.evaluate, in_axes=(0, 0, None, 0)))
+        self.evaluate = jax.jit(v_eval)
+
+    def place(self, host_state: Any) -> Any:
+        """A state of all groups held on the host (a checkpoint of any layout) on this layout."""
+        if self.layout.shards == 1:
+            return host_state
+        return distributed.sharded(host_state, self.layout)
 
     def group_of(self, g: int) -> tuple[int, int]:
         """(value index, seed index) of group g."""
@@ -278,6 +309,11 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
     prog = program or SweepProgram(config)
     if prog.config != config:
         raise ConfigError("program was built for another sweep config")
+    lay = prog.layout
+    if lay.num_processes > 1:  # groups split over processes: the coordinator writes and reports
+        throughput = False  # the one-program vs one-after-another timing is a one-process measurement
+        if not lay.is_coordinator:
+            log = lambda message: None  # noqa: E731
     results_dir = results_dir or out_dir
     os.makedirs(out_dir, exist_ok=True)
     cfg_path, ckpt = os.path.join(out_dir, "config.json"), os.path.join(out_dir, CHECKPOINT)
@@ -288,14 +324,17 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
         if old != json.loads(json.dumps(record)):
             raise ConfigError(f"{out_dir} holds a sweep with another config; pass --overwrite to start over, "
                               "or another --out")
-    write_json(record, cfg_path)
+    distributed.barrier("sweep: config read")
+    if lay.is_coordinator:
+        write_json(record, cfg_path)
     origin = provenance(command, record)  # taken now: the code that runs is the code at start
     n_calls = prog.ppo.num_epochs // prog.ppo.epochs_per_call
     state = prog.init(prog.keys, prog.grip, prog.physics)
     curves: dict[str, list] = {"env_steps": [], "wall_s": [], "eval_score": [], "train_reward": []}
     done_calls, wall_before = 0, 0.0
-    if os.path.exists(ckpt) and not overwrite:
-        state, extra = load_state(ckpt, state)
+    if os.path.exists(ckpt) and not overwrite:  # the state on disk is global: any layout reads it
+        host, extra = load_state(ckpt, state)
+        state = prog.place(host)
         curves, done_calls, wall_before = extra["curves"], extra["calls"], extra["wall_s"]
         log(f"resuming {out_dir} after call {done_calls}/{n_calls}")
     log(f"sweep {config.param}: {len(prog.values)} values × {len(config.seeds)} seeds = {config.n_groups} groups × "
@@ -305,7 +344,8 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
     session_calls = 0
     for call in range(done_calls, n_calls):
         state, metrics = prog.run_epochs(state, prog.grip, prog.physics)
-        ev = prog.evaluate(state.normalizer, state.params, prog.grip, prog.physics)
+        ev = distributed.to_host(prog.evaluate(state.normalizer, state.params, prog.grip, prog.physics))
+        metrics = distributed.to_host(metrics)
         wall = wall_before + time.perf_counter() - t0
         reward = np.asarray(metrics["reward"]).mean(axis=1)  # (G,)
         curves["env_steps"].append(int(np.asarray(metrics["env_steps"])[0, -1]))
@@ -313,7 +353,10 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
         curves["eval_score"].append(np.asarray(ev.score).tolist())
         curves["train_reward"].append(reward.tolist())
         session_calls += 1
-        save_state(ckpt, state, {"curves": curves, "calls": call + 1, "wall_s": wall})
+        host = distributed.to_host(state)  # every process takes part in the gather
+        if lay.is_coordinator:
+            save_state(ckpt, host, {"curves": curves, "calls": call + 1, "wall_s": wall})
+        distributed.barrier("sweep: checkpoint written")
         samples = config.n_groups * prog.ppo.samples_per_epoch * prog.ppo.epochs_per_call * session_calls
         rate = samples / (time.perf_counter() - t0)
         eta = (time.perf_counter() - t0) / session_calls * (n_calls - call - 1)
@@ -324,7 +367,9 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
             log(f"stopped after {session_calls} call(s); run the same command again to resume")
             return None
     train_wall = wall_before + time.perf_counter() - t0
-    ev = jax.tree.map(np.asarray, prog.evaluate(state.normalizer, state.params, prog.grip, prog.physics))
+    ev = distributed.to_host(prog.evaluate(state.normalizer, state.params, prog.grip, prog.physics))
+    if not lay.is_coordinator:
+        return None
     compiles = prog.traces
     scores = ev.score.reshape(len(prog.values), len(config.seeds))
     penetration = [max(_penetration(prog.env.mj_model, ev.qpos[g]) for g in range(config.n_groups)
