@@ -484,7 +484,7 @@ def cmd_bench_distributed(args: argparse.Namespace) -> int:
 
 _BENCH_DISTRIBUTED = os.path.join(RESULTS_DIR, "bench_distributed.json")
 # commands that run on several processes (``mjx-chop --processes N …``); the others refuse it
-MULTI_PROCESS_COMMANDS = ("relocate", "grip-all", "sweep", "bench-distributed")
+MULTI_PROCESS_COMMANDS = ("relocate", "grip", "grip-all", "sweep", "bench-distributed")
 
 
 def _simple(sub, name: str, text: str, fn, *options: tuple) -> argparse.ArgumentParser:

@@ -255,6 +255,21 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def core_groups(processes: int) -> list[set[int]] | None:
+    """This process's CPU cores split into ``processes`` disjoint groups (process i pinned to group
+    i), or None where that is not possible (fewer cores than processes, no affinity API). XLA
+    sizes its CPU thread pool by the affinity mask: unpinned, N processes each started a pool
+    as large as the machine and their threads competed for the same cores (2 processes on 2
+    cores: 0.72–1.0 of one process's samples/s, notes of issue 16)."""
+    if processes < 2 or not hasattr(os, "sched_getaffinity"):
+        return None
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < processes:
+        return None
+    size = len(cores) // processes
+    return [set(cores[i * size:(i + 1) * size]) for i in range(processes)]
+
+
 def launch_local(argv: Sequence[str], processes: int, threads_per_process: int | None = None,
                  timeout_s: float | None = None, quiet_workers: bool = True,
                  program: Sequence[str] = ("-m", "mjx_chop.cli")) -> int:
@@ -262,11 +277,13 @@ def launch_local(argv: Sequence[str], processes: int, threads_per_process: int |
     coordinator; one process runs without the distributed runtime) and wait for all; returns the first non-zero exit status (the others are then
     stopped) or 0. Worker processes' stdout is dropped when ``quiet_workers`` (the coordinator
     prints the progress); their stderr is kept. ``threads_per_process``: native-backend threads of
-    each (default: this machine's cores ÷ processes, at least 1)."""
+    each (default: this machine's cores ÷ processes, at least 1). Each process is pinned to its own
+    cores (``core_groups``) where the machine has enough."""
     if processes < 1:
         raise ConfigError(f"--processes={processes} must be ≥ 1")
     threads = threads_per_process or max(1, (os.cpu_count() or 1) // processes)
     coordinator = f"127.0.0.1:{free_port()}"
+    groups = core_groups(processes)
     procs = []
     for pid in range(processes):
         env = dict(os.environ, MJX_CHOP_THREADS=str(threads))
@@ -275,7 +292,8 @@ def launch_local(argv: Sequence[str], processes: int, threads_per_process: int |
         if processes > 1:  # one process runs without the runtime
             env.update({ENV_COORDINATOR: coordinator, ENV_NUM_PROCESSES: str(processes), ENV_PROCESS_ID: str(pid)})
         out = subprocess.DEVNULL if quiet_workers and pid else None
-        procs.append(subprocess.Popen([sys.executable, *program, *argv], env=env, stdout=out))
+        pin = None if groups is None else (lambda cores=groups[pid]: os.sched_setaffinity(0, cores))
+        procs.append(subprocess.Popen([sys.executable, *program, *argv], env=env, stdout=out, preexec_fn=pin))
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     first_failed: tuple[int, int] | None = None  # (process, status)
     try:

@@ -157,12 +157,13 @@ def test_grip_all_splits_the_styles_over_two_processes(tmp_path) -> None:
     same folder then reads as finished in one process (nothing retrained: same histories)."""
     import json
 
-    from grip_all_worker import configs
+    from grip_worker import configs
 
     from mjx_chop.jobs.grip import run_grip_all
 
-    worker = os.path.join(os.path.dirname(__file__), "grip_all_worker.py")
-    assert distributed.launch_local([str(tmp_path)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    worker = os.path.join(os.path.dirname(__file__), "grip_worker.py")
+    assert distributed.launch_local([str(tmp_path), "styles"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S,
+                                    program=(worker,)) == 0
     table = (tmp_path / "comparison.csv").read_text()
     cfgs = configs()
     for cfg in cfgs:
@@ -208,3 +209,25 @@ class _FakeMesh:
 
     def __init__(self, size: int):
         self.size = size
+
+
+def test_bo_rounds_split_their_candidates_over_two_processes(tmp_path) -> None:
+    """Rounds of two candidates, one trained per process: the coordinator's history holds every
+    evaluation, with the same candidates (the BO proposes alike everywhere) and the scores of the
+    one-process run (float rounding apart)."""
+    import json
+
+    from grip_worker import CANDIDATES, configs
+
+    from mjx_chop.jobs.grip import run_grip
+
+    worker = os.path.join(os.path.dirname(__file__), "grip_worker.py")
+    assert distributed.launch_local([str(tmp_path / "two"), "candidates"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S,
+                                    program=(worker,)) == 0
+    on_two = json.loads((tmp_path / "two" / "checkpoint.json").read_text())["history"]
+    alone = run_grip(configs(**CANDIDATES)[0], str(tmp_path / "one"), log=lambda s: None, artifacts=False)
+    assert [h["k"] for h in on_two] == [h["k"] for h in alone] == [1, 2, 3, 4]
+    np.testing.assert_allclose([h["x"] for h in on_two], [h["x"] for h in alone], atol=1e-6)
+    np.testing.assert_allclose([h["score"] for h in on_two], [h["score"] for h in alone],
+                               rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
+    assert len({round(h["score"], 6) for h in on_two}) > 1  # the candidates were trained, not copied

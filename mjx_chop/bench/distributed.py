@@ -3,8 +3,8 @@
 ``mjx-chop bench-distributed [--processes 2]`` → ``experiments/results/bench_distributed.json``.
 The tracking trainer (standard style's IK grip at default x, the cpu budget's batch: 256 envs ×
 32 steps, minibatches of 1024, 10 epochs) runs the same epochs from the same key: as one process
-with every core on the native backend's threads (before and after the others), and as N
-processes on 127.0.0.1 with the cores split between them, once per ``sync`` mode (``mjx_chop.distributed.launch_local``), each stepping 256 / N envs, gradients
+with every core on the native backend's threads, and as N processes on 127.0.0.1, each pinned
+to its share of the cores, once per ``sync`` mode; the layouts alternate over two rounds (``mjx_chop.distributed.launch_local``), each stepping 256 / N envs, gradients
 and observation statistics reduced over gloo. Reported: samples/s of both (after compile, the
 first call excluded), their ratio, and whether the N-process run followed the same learning
 curve (per-epoch training reward and the final parameters within ``TOLERANCE``).
@@ -146,7 +146,7 @@ def compare(single: dict[str, Any], multi: dict[str, Any]) -> dict[str, float | 
 
 
 def run(processes: int = 2, out: str | None = "experiments/results/bench_distributed.json", tiny: bool = False,
-        command: str = "", timeout_s: float = 1800) -> dict[str, Any]:
+        command: str = "", timeout_s: float = 1800, rounds: int = 2) -> dict[str, Any]:
     """One process × every core, then ``processes`` × (cores ÷ processes), same config and key."""
     if processes < 2:
         raise ConfigError(f"--compare={processes} must be ≥ 2 (processes of the multi-process run)")
@@ -158,30 +158,36 @@ def run(processes: int = 2, out: str | None = "experiments/results/bench_distrib
                                   "processes": processes, "tiny": tiny})
     cores = os.cpu_count() or 1
     argv = ["bench-distributed", "--worker"]
-    # the one-process run before and after the others: the machine's speed drifts (±30 %), so the
-    # reference is the mean of two runs that bracket them in time
-    runs = ([("single", 1, cores, "transitions")] + [(sync, processes, max(1, cores // processes), sync)
-                                                     for sync in SYNC_MODES] + [("single_after", 1, cores, "transitions")])
+    # The machine's speed drifts (±30 % here), so the runs alternate: ``rounds`` × (one process,
+    # then N processes per sync mode), and one more one-process run at the end; every rate is the
+    # mean over its runs.
+    plan = [("single", 1, cores, "transitions")] + [(sync, processes, max(1, cores // processes), sync)
+                                                    for sync in SYNC_MODES]
+    runs = plan * rounds + plan[:1]
     with tempfile.TemporaryDirectory() as tmp:
-        recs = {}
-        for name, n, threads, sync in runs:
-            path = os.path.join(tmp, f"{name}.npz")
-            print(f"{n} process(es) × {threads} thread(s){f', sync {sync}' if n > 1 else ''} ...", flush=True)
+        recs: dict[str, list[dict[str, Any]]] = {}
+        for i, (name, n, threads, sync) in enumerate(runs):
+            path = os.path.join(tmp, f"{i}.npz")
+            print(f"[{i + 1}/{len(runs)}] {n} process(es) × {threads} thread(s){f', sync {sync}' if n > 1 else ''} ...",
+                  flush=True)
             status = distributed.launch_local(argv + [path, "--sync", sync] + (["--tiny"] if tiny else []), n, threads,
                                               timeout_s)
             if status:
                 raise ConfigError(f"the {n}-process run failed (exit status {status})")
-            recs[name] = load_record(path)
-    single, multi = recs["single"], recs[SYNC_MODES[0]]
-    single_rates = [recs["single"]["samples_per_s"], recs["single_after"]["samples_per_s"]]
-    single = dict(single, samples_per_s=float(np.mean(single_rates)))
-    if not compare(recs["single"], recs["single_after"])["first_epoch_rel_reward_diff"] == 0:
-        raise ConfigError("two one-process runs of the same config differ: the trainer is not deterministic here")
-    others = {sync: {"samples_per_s": recs[sync]["samples_per_s"],
-                     "ratio": recs[sync]["samples_per_s"] / single["samples_per_s"], **compare(single, recs[sync]),
-                     "reward_per_epoch": recs[sync]["reward_per_epoch"].tolist()} for sync in SYNC_MODES}
+            recs.setdefault(name, []).append(load_record(path))
+    for name, rs in recs.items():
+        if any(compare(rs[0], r)["first_epoch_rel_reward_diff"] != 0 for r in rs[1:]):
+            raise ConfigError(f"two runs of the same layout ({name}) differ: the trainer is not deterministic here")
+    rates = {name: [r["samples_per_s"] for r in rs] for name, rs in recs.items()}
+    single = dict(recs["single"][0], samples_per_s=float(np.mean(rates["single"])))
+    multi = dict(recs[SYNC_MODES[0]][0], samples_per_s=float(np.mean(rates[SYNC_MODES[0]])))
+    single_rates = rates["single"]
+    others = {sync: {"samples_per_s": float(np.mean(rates[sync])), "runs_samples_per_s": rates[sync],
+                     "ratio": float(np.mean(rates[sync])) / single["samples_per_s"], **compare(single, recs[sync][0]),
+                     "reward_per_epoch": recs[sync][0]["reward_per_epoch"].tolist()} for sync in SYNC_MODES}
     result = {"processes": processes, "samples_per_s": multi["samples_per_s"],
               "single_process_samples_per_s": single["samples_per_s"], "single_process_runs_samples_per_s": single_rates,
+              "runs_samples_per_s": rates[SYNC_MODES[0]], "rounds": rounds, "pinned_cores": distributed.core_groups(processes) is not None,
               "ratio": multi["samples_per_s"] / single["samples_per_s"],
               **compare(single, multi), "tolerance": TOLERANCE, "sync": SYNC_MODES[0], "by_sync": others,
               "threads_per_process": multi["threads_per_process"], "single_process_threads": single["threads_per_process"],

@@ -98,14 +98,33 @@ class GripPipeline:
     the IK, the trainer and their jitted, vmapped functions (compiled once, reused by every BO
     round, every style and every seed)."""
 
-    def __init__(self, tracking: TrackingConfig, ppo: PPOConfig, batch: int):
+    def __init__(self, tracking: TrackingConfig, ppo: PPOConfig, batch: int, layout: distributed.Layout | None = None,
+                 split_candidates: bool = True):
+        """``layout`` (default: this process's): with ``split_candidates`` and several shards the
+        ``batch`` candidates of a BO round are split over the processes/devices (each trains
+        ``batch / shards`` of them; batch must be a multiple); the results are gathered on every
+        process. ``split_candidates=False``: every process trains its own rounds alone (grip-all,
+        which splits styles instead)."""
         self.env = TrackingEnv(tracking)
         self.ik = GripIK(self.env.mj_model, self.env.info)
         self.trainer = make_train(self.env, ppo)
         self.batch = batch
-        self.init = jax.jit(jax.vmap(self.trainer.init))
-        self.run_epochs = jax.jit(jax.vmap(self.trainer.run_epochs))
-        self.evaluate = jax.jit(jax.vmap(self.trainer.evaluate))
+        lay = distributed.layout() if layout is None else layout
+        self.layout = lay if split_candidates and lay.shards > 1 else None
+        v_init, v_run, v_eval = (jax.vmap(self.trainer.init), jax.vmap(self.trainer.run_epochs),
+                                 jax.vmap(self.trainer.evaluate))
+        if self.layout is not None:
+            if batch % lay.shards:
+                raise ConfigError(f"a BO round of {batch} candidates cannot be split over {lay.shards} data shards "
+                                  f"({lay.num_processes} processes); choose a batch that is a multiple")
+            from jax.sharding import PartitionSpec as P
+
+            c = P(distributed.DATA_AXIS)  # every argument and result has the candidate axis first
+            v_init, v_run, v_eval = (jax.shard_map(fn, mesh=lay.mesh, in_specs=c, out_specs=c, check_vma=False)
+                                     for fn in (v_init, v_run, v_eval))
+        self.init = jax.jit(v_init)
+        self.run_epochs = jax.jit(v_run)
+        self.evaluate = jax.jit(v_eval)
 
     def grips(self, style: Style, xs: np.ndarray, hand_reference: str = "physical",
               search: OpeningSearch = OpeningSearch()) -> tuple[Any, dict]:
@@ -115,13 +134,15 @@ class GripPipeline:
     def train_and_score(self, keys: jax.Array, grip: Any, progress: Callable[[int, dict, float], None] | None = None):
         """Train one policy per candidate (vmapped) and score it. Returns (eval, curves, ts)."""
         c = self.trainer.config
+        if self.layout is not None:  # the round's candidates split over the processes
+            keys, grip = distributed.sharded((distributed.to_host(keys), distributed.to_host(grip)), self.layout)
         ts = self.init(keys, grip)
         curves: dict[str, list] = {}
         n_calls = c.num_epochs // c.epochs_per_call
         for call in range(n_calls):
             t0 = time.perf_counter()
             ts, metrics = self.run_epochs(ts, grip)
-            metrics = jax.tree.map(np.asarray, metrics)  # (q, epochs_per_call)
+            metrics = distributed.to_host(metrics)  # (q, epochs_per_call)
             dt = time.perf_counter() - t0
             for k, v in metrics.items():
                 curves.setdefault(k, []).append(v)
@@ -130,7 +151,7 @@ class GripPipeline:
                          self.batch * c.samples_per_epoch * c.epochs_per_call / dt)
         curves = {k: np.concatenate(v, axis=1) for k, v in curves.items()}
         ev = self.evaluate(ts.normalizer, ts.params, grip)
-        return jax.tree.map(np.asarray, ev), curves, ts
+        return distributed.to_host(ev), curves, distributed.to_host(ts)
 
 
 def load_checkpoint(out_dir: str, config: GripRunConfig) -> list[dict]:
@@ -161,15 +182,25 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
     ``stop_after``: stop once this many evaluations are in the history (simulates an
     interruption; the next call resumes). ``artifacts``: write the pictures and tables at the end.
     """
-    if overwrite and os.path.isdir(out_dir):
-        shutil.rmtree(out_dir)
-    os.makedirs(out_dir, exist_ok=True)
-    history = load_checkpoint(out_dir, config)
-    write_json(config.to_dict(), os.path.join(out_dir, "config.json"))
     ppo = config.resolved_ppo()
     pipe = pipeline or GripPipeline(config.tracking, ppo, config.bo.batch)
     if pipe.batch != config.bo.batch:
         raise ConfigError(f"pipeline batch {pipe.batch} != bo.batch {config.bo.batch}")
+    # candidates split over processes: all of them run the same BO (same history, same proposals),
+    # each trains its share, the coordinator writes the run folder
+    writer = pipe.layout is None or pipe.layout.is_coordinator
+    if not writer:
+        log = lambda message: None  # noqa: E731
+    if overwrite and os.path.isdir(out_dir) and writer:
+        shutil.rmtree(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    if pipe.layout is not None:
+        distributed.barrier("grip: run folder ready")
+    history = load_checkpoint(out_dir, config)
+    if pipe.layout is not None:
+        distributed.barrier("grip: checkpoint read")
+    if writer:
+        write_json(config.to_dict(), os.path.join(out_dir, "config.json"))
     style = parse_style(config.style, len(pipe.ik.fingers))
     touching = np.asarray(style.touching)
     bo = BayesOpt(np.full(len(touching), pipe.ik.x_range[0]), np.full(len(touching), pipe.ik.x_range[1]), config.bo,
@@ -226,13 +257,15 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
             history.append(record)
             if record["score"] > best_before:
                 best_before = record["score"]
-                _save_best(out_dir, ts, i, ev, record)
+                if writer:
+                    _save_best(out_dir, ts, i, ev, record)
             log(f"[{record['k']}/{total}] score {record['score']:.5f}  best {best_before:.5f}  "
                 f"x={np.round(xs[i][touching], 3).tolist()}  survived {record['survived_steps']}  "
                 f"{seconds / q:.0f} s")
-        atomic_write_text(os.path.join(out_dir, CHECKPOINT),
-                           json.dumps({"config": config.to_dict(), "history": history}))
-    if artifacts and len(history) >= total:
+        if writer:
+            atomic_write_text(os.path.join(out_dir, CHECKPOINT),
+                               json.dumps({"config": config.to_dict(), "history": history}))
+    if artifacts and len(history) >= total and writer:
         write_artifacts(config, out_dir, history, pipe)
     return history
 
@@ -346,7 +379,7 @@ def run_grip_all(configs: list[GripRunConfig], out: str, overwrite: bool = False
     pipe = None
     dirs = {cfg.style: os.path.join(out, run_dir_name(parse_style(cfg.style))) for cfg in configs}
     for cfg in lay.mine(configs):
-        pipe = pipe or GripPipeline(cfg.tracking, cfg.resolved_ppo(), cfg.bo.batch)
+        pipe = pipe or GripPipeline(cfg.tracking, cfg.resolved_ppo(), cfg.bo.batch, split_candidates=False)
         log(f"=== style ({cfg.style}) {parse_style(cfg.style).name or ''}"
             + (f" [process {lay.process_id}]" if lay.num_processes > 1 else ""))
         run_grip(cfg, dirs[cfg.style], overwrite=overwrite, pipeline=pipe, log=log)
