@@ -33,7 +33,24 @@ def _set_xla_flags() -> None:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
+
+def _pin_cpus() -> None:
+    """``MJX_CHOP_CPUS=0,1`` pins this process to those cores before JAX starts (JAX sizes its
+    CPU thread pool by the affinity mask); ``mjx-chop --processes N`` sets it per process."""
+    text = os.environ.get("MJX_CHOP_CPUS")
+    if not text or not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        os.sched_setaffinity(0, {int(c) for c in text.split(",")})
+    except (ValueError, OSError) as e:
+        import sys
+
+        print(f"mjx-chop: error: MJX_CHOP_CPUS={text!r} is not a list of this machine's cores ({e})", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 _set_xla_flags()
+_pin_cpus()
 
 
 def enable_compilation_cache(path: str | None = None) -> str:

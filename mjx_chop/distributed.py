@@ -39,6 +39,7 @@ ENV_NUM_PROCESSES = "MJX_CHOP_NUM_PROCESSES"
 ENV_PROCESS_ID = "MJX_CHOP_PROCESS_ID"
 ENV_AUTO = "MJX_CHOP_DISTRIBUTED"
 ENV_TIMEOUT = "MJX_CHOP_DISTRIBUTED_TIMEOUT_S"
+ENV_CPUS = "MJX_CHOP_CPUS"  # comma list of cores this process is pinned to (``mjx_chop.pin_cpus``)
 DEFAULT_TIMEOUT_S = 120
 
 
@@ -278,7 +279,7 @@ def launch_local(argv: Sequence[str], processes: int, threads_per_process: int |
     stopped) or 0. Worker processes' stdout is dropped when ``quiet_workers`` (the coordinator
     prints the progress); their stderr is kept. ``threads_per_process``: native-backend threads of
     each (default: this machine's cores ÷ processes, at least 1). Each process is pinned to its own
-    cores (``core_groups``) where the machine has enough."""
+    cores (``core_groups``, through ``MJX_CHOP_CPUS``) where the machine has enough."""
     if processes < 1:
         raise ConfigError(f"--processes={processes} must be ≥ 1")
     threads = threads_per_process or max(1, (os.cpu_count() or 1) // processes)
@@ -292,8 +293,9 @@ def launch_local(argv: Sequence[str], processes: int, threads_per_process: int |
         if processes > 1:  # one process runs without the runtime
             env.update({ENV_COORDINATOR: coordinator, ENV_NUM_PROCESSES: str(processes), ENV_PROCESS_ID: str(pid)})
         out = subprocess.DEVNULL if quiet_workers and pid else None
-        pin = None if groups is None else (lambda cores=groups[pid]: os.sched_setaffinity(0, cores))
-        procs.append(subprocess.Popen([sys.executable, *program, *argv], env=env, stdout=out, preexec_fn=pin))
+        if groups is not None:  # applied by the child as it imports mjx_chop (no fork of this process)
+            env[ENV_CPUS] = ",".join(map(str, sorted(groups[pid])))
+        procs.append(subprocess.Popen([sys.executable, *program, *argv], env=env, stdout=out))
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     first_failed: tuple[int, int] | None = None  # (process, status)
     try:
