@@ -644,7 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--compare", type=int, default=2, help="processes of the multi-process run")
     s.add_argument("--tiny", action="store_true", help="the test suite's tiny trainer and task (seconds)")
     s.add_argument("--worker", default=None, metavar="OUT", help=argparse.SUPPRESS)
-    s.add_argument("--sync", default="transitions", help=argparse.SUPPRESS)
+    s.add_argument("--sync", default="gradients", help=argparse.SUPPRESS)
     s.add_argument("--out", default=_BENCH_DISTRIBUTED, help="JSON file (not written with --tiny unless given)")
     s.set_defaults(fn=cmd_bench_distributed)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")

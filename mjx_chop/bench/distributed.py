@@ -48,7 +48,7 @@ def bench_config(tiny: bool = False) -> tuple[PPOConfig, TrackingConfig]:
     return cpu_budget(epochs_per_call=2, num_epochs=10, imitation_steps=0), TrackingConfig(impl="c")
 
 
-def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0, sync: str = "transitions") -> dict[str, Any]:
+def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0, sync: str = "gradients") -> dict[str, Any]:
     """Train ``ppo.num_epochs`` epochs in this process's layout; every process returns the same
     record: per-epoch metrics, the initial and final parameters (host arrays) and samples/s of
     the calls after the first (compile) one."""
@@ -100,7 +100,7 @@ def load_record(path: str) -> dict[str, Any]:
                 "first_call_params": [z[f"first_call_{i}"] for i in range(n)]}
 
 
-def worker(out: str, tiny: bool = False, seed: int = 0, sync: str = "transitions") -> None:
+def worker(out: str, tiny: bool = False, seed: int = 0, sync: str = "gradients") -> None:
     """One process's part (``mjx-chop bench-distributed --worker OUT``); the coordinator writes OUT."""
     ppo, tracking = bench_config(tiny)
     rec = train(ppo, tracking, seed, sync)
@@ -161,7 +161,7 @@ def run(processes: int = 2, out: str | None = "experiments/results/bench_distrib
     # The machine's speed drifts (±30 % here), so the runs alternate: ``rounds`` × (one process,
     # then N processes per sync mode), and one more one-process run at the end; every rate is the
     # mean over its runs.
-    plan = [("single", 1, cores, "transitions")] + [(sync, processes, max(1, cores // processes), sync)
+    plan = [("single", 1, cores, SYNC_MODES[0])] + [(sync, processes, max(1, cores // processes), sync)
                                                     for sync in SYNC_MODES]
     runs = plan * rounds + plan[:1]
     with tempfile.TemporaryDirectory() as tmp:

@@ -165,7 +165,7 @@ def budget(name: str, **changes: Any) -> PPOConfig:
     return BUDGETS[name](**changes)
 
 
-SYNC_MODES = ("transitions", "gradients")  # what data-parallel shards exchange (see make_train)
+SYNC_MODES = ("gradients", "transitions")  # what data-parallel shards exchange (see make_train); default first
 
 
 @flax.struct.dataclass
@@ -211,7 +211,7 @@ class Trainer(NamedTuple):
 
 
 def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomization | None = None,
-               data_axis: str | None = None, data_shards: int = 1, sync: str = "transitions") -> Trainer:
+               data_axis: str | None = None, data_shards: int = 1, sync: str = "gradients") -> Trainer:
     """The trainer's pure functions. Every one takes an optional ``physics`` (``PhysicsParams``
     without batch axes: the group's physics, shared by its envs; None → the model's own), so a
     sweep vmaps them over groups of settings. With ``randomize`` each episode draws its env's
@@ -226,16 +226,17 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
     [i·n, (i+1)·n) see in one process. Each epoch's transitions (with their GAE targets, computed
     per env on its shard) are gathered and every shard permutes them alike. Then ``sync``:
 
-    * ``"transitions"`` — every shard makes the whole update itself (the same program on the
-      same data: the same parameters everywhere, one collective per epoch);
     * ``"gradients"`` — each shard takes its ``minibatch_size / data_shards`` rows of every
       minibatch, the loss is normalized by the minibatch's global count and advantage
-      statistics, and the gradients are summed over the axis (one collective per minibatch).
+      statistics, and the gradients are summed over the axis (one collective per minibatch);
+    * ``"transitions"`` — every shard makes the whole update itself (the same program on the
+      same data: the same parameters everywhere, one collective per epoch).
 
-    Measured on 2 CPU processes over gloo (notes of issue 16): the update is ~3 % of an epoch
-    and each minibatch's all-reduce ~25 ms, so "transitions" is the default; "gradients" is the
-    choice where the update dominates and collectives are cheap (many GPUs on NVLink). Either
-    way every shard holds the same parameters and follows one process's learning curve up to
+    Measured on 2 CPU processes over gloo, each pinned to one core (notes of issue 16): 0.93 of
+    one two-core process's samples/s with "gradients", 0.86 with "transitions" (every shard then
+    makes the whole SGD on its one core), so "gradients" is the default; "transitions" needs one
+    collective per epoch instead of one per minibatch, for slow links. Either way every shard
+    holds the same parameters and follows one process's learning curve up to
     float rounding (the policy runs on a shard's rows only). Observation statistics take in the
     gathered observations. The imitation warm start and ``evaluate`` run whole on every shard."""
     config.validate()
@@ -664,7 +665,7 @@ def _state_sharded_fields(ts: TrainState) -> tuple[str, ...]:
 
 
 def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: DomainRandomization | None = None,
-                  sync: str = "transitions") -> DataParallel:
+                  sync: str = "gradients") -> DataParallel:
     """The trainer for ``layout`` (``mjx_chop.distributed.Layout``): ``config.num_envs`` is the
     global batch, split over ``layout.shards`` devices of all processes (see ``make_train`` for
     ``sync``)."""
