@@ -232,11 +232,12 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
     * ``"transitions"`` — every shard makes the whole update itself (the same program on the
       same data: the same parameters everywhere, one collective per epoch).
 
-    Measured on 2 CPU processes over gloo, each pinned to one core (notes of issue 16): 0.93 of
-    one two-core process's samples/s with "gradients", 0.86 with "transitions" (every shard then
-    makes the whole SGD on its one core), so "gradients" is the default; "transitions" needs one
-    collective per epoch instead of one per minibatch, for slow links. Either way every shard
-    holds the same parameters and follows one process's learning curve up to
+    Measured on 2 CPU processes over gloo, each pinned to one core (bench_distributed.json,
+    notes of issue 16): 0.90 and 0.93 of one two-core process's samples/s with "gradients",
+    0.92 and 0.86 with "transitions" in two benches — equal within this machine's noise, since
+    simulation is ~97 % of an epoch here. "gradients" is the default: it splits the update's
+    work, which is what scales on many devices; "transitions" needs one collective per epoch
+    instead of one per minibatch, for slow links. Either way every shard holds the same parameters and follows one process's learning curve up to
     float rounding (the policy runs on a shard's rows only). Observation statistics take in the
     gathered observations. The imitation warm start and ``evaluate`` run whole on every shard."""
     config.validate()
