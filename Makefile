@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep clean
+.PHONY: install demo test test-extended models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -19,6 +19,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+
+test-extended: $(STAMP)
+	$(BIN)/python -m pytest -q -m extended
 
 models: $(STAMP)
 	$(BIN)/mjx-chop models --export models

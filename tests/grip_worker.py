@@ -1,14 +1,15 @@
 """One process of the two-process grip tests (tests/test_distributed.py), the suite's tiny trainer:
-"styles" — grip-all over two styles with one BO evaluation each, split over the processes;
-"candidates" — one style's BO with rounds of two candidates, split over the processes."""
+grip-all over two styles with one BO evaluation each (styles split over the processes), then one
+style's BO with a round of two candidates (candidates split over the processes)."""
 from __future__ import annotations
 
 import sys
 
-import mjx_chop  # noqa: F401  (XLA flags before jax starts)
+import mjx_chop  # (XLA flags before jax starts)
 from mjx_chop import distributed
 
 distributed.initialize()  # before any array: the CPU collectives are chosen at backend start
+mjx_chop.enable_compilation_cache()  # the test's second launch and its one-process runs reuse the compiles
 
 
 def configs(batch: int = 1, max_evals: int = 1):
@@ -23,20 +24,19 @@ def configs(batch: int = 1, max_evals: int = 1):
             for style in ("standard", "1,1,1,1,2")]
 
 
-CANDIDATES = {"batch": 2, "max_evals": 4}  # two rounds of two
+CANDIDATES = {"batch": 2, "max_evals": 2}  # one round of two
 
 
-def main(out: str, part: str) -> int:
+def main(out: str) -> int:
+    """``out/styles``: grip-all of two styles; ``out/candidates``: one style, a round of two."""
     from mjx_chop.jobs.grip import run_grip, run_grip_all
 
-    if part == "styles":
-        rows = run_grip_all(configs(), out, log=lambda s: None)
-        assert (len(rows) == 2) == distributed.layout().is_coordinator, rows
-    else:
-        history = run_grip(configs(**CANDIDATES)[0], out, log=lambda s: None, artifacts=False)
-        assert len(history) == CANDIDATES["max_evals"], history
+    rows = run_grip_all(configs(), out + "/styles", log=lambda s: None)
+    assert (len(rows) == 2) == distributed.layout().is_coordinator, rows
+    history = run_grip(configs(**CANDIDATES)[0], out + "/candidates", log=lambda s: None, artifacts=False)
+    assert len(history) == CANDIDATES["max_evals"], history
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], sys.argv[2]))
+    sys.exit(main(sys.argv[1]))

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import sys
 
-import mjx_chop  # noqa: F401  (XLA flags before jax starts)
+import mjx_chop  # (XLA flags before jax starts)
 from mjx_chop import distributed
 
 distributed.initialize()  # before any array: the CPU collectives are chosen at backend start
+mjx_chop.enable_compilation_cache()  # the test's second launch and its one-process runs reuse the compiles
 
 import test_relocation as tr  # noqa: E402
 

@@ -51,21 +51,19 @@ def one_process_runs() -> tuple[dict, dict]:
     return bench_distributed.train(TINY_PPO, TINY_TRACKING), bench_distributed.train(TINY_PPO, TINY_TRACKING, seed=1)
 
 
-@pytest.mark.parametrize("sync", SYNC_MODES)
-def test_two_processes_follow_the_one_process_learning_curve(tmp_path, sync, one_process_runs) -> None:
-    """Same global batch, same key: two processes × 2 envs each vs one process × 4 envs give the
-    same rewards per epoch and parameters whose distance is a small share of how far training
-    moved them (``bench.distributed.compare``); a wrong shard slice, a missing reduction or
-    per-shard statistics would not."""
+def test_two_processes_follow_the_one_process_learning_curve(tmp_path, one_process_runs) -> None:
+    """Same global batch, same key: two processes × 2 envs each vs one process × 4 envs, in both
+    sync modes, give the same rewards per epoch and parameters whose distance is a small share
+    of how far training moved them (``bench.distributed.compare``); a wrong shard slice, a
+    missing reduction or per-shard statistics would not."""
     single, other = one_process_runs
-    out = tmp_path / "two.npz"
-    status = distributed.launch_local(["bench-distributed", "--worker", str(out), "--tiny", "--sync", sync], 2, 1,
-                                      timeout_s=TWO_PROCESS_TIMEOUT_S)
-    assert status == 0
-    multi = bench_distributed.load_record(str(out))
-    assert (multi["processes"], multi["shards"], single["processes"]) == (2, 2, 1)
-    cmp = bench_distributed.compare(single, multi)
-    assert cmp["same_result"], cmp
+    worker = os.path.join(os.path.dirname(__file__), "trainer_worker.py")
+    assert distributed.launch_local([str(tmp_path)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    for sync in SYNC_MODES:
+        multi = bench_distributed.load_record(str(tmp_path / f"{sync}.npz"))
+        assert (multi["processes"], multi["shards"], single["processes"]) == (2, 2, 1)
+        cmp = bench_distributed.compare(single, multi)
+        assert cmp["same_result"], (sync, cmp)
     # the first epoch's bound tells random streams apart (what a wrong shard slice would give)
     tol = bench_distributed.TOLERANCE["first_epoch_rel_reward_diff"]
     assert bench_distributed.compare(single, other)["first_epoch_rel_reward_diff"] > 10 * tol
@@ -84,7 +82,7 @@ def test_batch_that_the_shards_do_not_divide_is_refused(env) -> None:
         make_train(env, dataclasses.replace(TINY_PPO, minibatch_size=30, num_envs=8, unroll_length=15),
                    data_axis="data", data_shards=4, sync="gradients")
     make_train(env, dataclasses.replace(TINY_PPO, minibatch_size=30, num_envs=8, unroll_length=15),
-               data_axis="data", data_shards=4)  # whole minibatches on every shard: no split needed
+               data_axis="data", data_shards=4, sync="transitions")  # whole minibatches on every shard
     with pytest.raises(ConfigError, match="sync"):
         make_train(env, TINY_PPO, data_axis="data", data_shards=2, sync="params")
     lay = distributed.Layout(0, 1, Mesh(np.array(jax.devices()[:1]), (distributed.DATA_AXIS,)))
@@ -152,32 +150,44 @@ def test_a_two_process_relocation_checkpoint_resumes_on_one_or_two_processes(tmp
     assert len(on_two["history"]) == len(straight["history"]) == 2
 
 
-def test_grip_all_splits_the_styles_over_two_processes(tmp_path) -> None:
-    """Each of two processes runs one style's BO; the coordinator's comparison holds both; the
-    same folder then reads as finished in one process (nothing retrained: same histories)."""
+@pytest.mark.extended  # ~3 min: make test-extended
+def test_grip_all_styles_and_bo_candidates_split_over_two_processes(tmp_path) -> None:
+    """grip-all: each of two processes runs one style's BO; the coordinator's comparison holds
+    both; the folder then reads as finished in one process (nothing retrained). grip --batch 2:
+    a round's two candidates, one trained per process: the same candidates (the BO proposes
+    alike everywhere) and the scores of the one-process run (float rounding apart)."""
     import json
 
-    from grip_worker import configs
+    from grip_worker import CANDIDATES, configs
 
-    from mjx_chop.jobs.grip import run_grip_all
+    from mjx_chop.jobs.grip import run_grip, run_grip_all
 
     worker = os.path.join(os.path.dirname(__file__), "grip_worker.py")
-    assert distributed.launch_local([str(tmp_path), "styles"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S,
-                                    program=(worker,)) == 0
-    table = (tmp_path / "comparison.csv").read_text()
+    assert distributed.launch_local([str(tmp_path)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
+    styles = tmp_path / "styles"
+    table = (styles / "comparison.csv").read_text()
     cfgs = configs()
     for cfg in cfgs:
         assert cfg.style in table
-    histories = {p.name: json.loads((p / "checkpoint.json").read_text())["history"]
-                 for p in tmp_path.iterdir() if (p / "checkpoint.json").exists()}
-    assert len(histories) == 2 and all(len(h) == 1 for h in histories.values())
-    rows = run_grip_all(cfgs, str(tmp_path), log=lambda s: None)
+    def histories():
+        return {p.name: json.loads((p / "checkpoint.json").read_text())["history"]
+                for p in styles.iterdir() if (p / "checkpoint.json").exists()}
+    before = histories()
+    assert len(before) == 2 and all(len(h) == 1 for h in before.values())
+    rows = run_grip_all(cfgs, str(styles), log=lambda s: None)
     assert {r[0] for r in rows} == {c.style for c in cfgs}
-    again = {p.name: json.loads((p / "checkpoint.json").read_text())["history"] for p in tmp_path.iterdir()
-             if (p / "checkpoint.json").exists()}
-    assert again == histories
+    assert histories() == before
+
+    on_two = json.loads((tmp_path / "candidates" / "checkpoint.json").read_text())["history"]
+    alone = run_grip(configs(**CANDIDATES)[0], str(tmp_path / "one"), log=lambda s: None, artifacts=False)
+    assert [h["k"] for h in on_two] == [h["k"] for h in alone] == list(range(1, CANDIDATES["max_evals"] + 1))
+    np.testing.assert_allclose([h["x"] for h in on_two], [h["x"] for h in alone], atol=1e-6)
+    np.testing.assert_allclose([h["score"] for h in on_two], [h["score"] for h in alone],
+                               rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
+    assert len({round(h["score"], 6) for h in on_two}) > 1  # the candidates were trained, not copied
 
 
+@pytest.mark.extended  # ~3 min: make test-extended
 def test_sweep_groups_split_over_two_processes_and_resume_on_one(tmp_path) -> None:
     """The tiny impratio sweep's two groups train one per process (one program each) for the first
     call; the checkpoint resumes in one process and ends where the one-process sweep ends."""
@@ -211,23 +221,3 @@ class _FakeMesh:
         self.size = size
 
 
-def test_bo_rounds_split_their_candidates_over_two_processes(tmp_path) -> None:
-    """Rounds of two candidates, one trained per process: the coordinator's history holds every
-    evaluation, with the same candidates (the BO proposes alike everywhere) and the scores of the
-    one-process run (float rounding apart)."""
-    import json
-
-    from grip_worker import CANDIDATES, configs
-
-    from mjx_chop.jobs.grip import run_grip
-
-    worker = os.path.join(os.path.dirname(__file__), "grip_worker.py")
-    assert distributed.launch_local([str(tmp_path / "two"), "candidates"], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S,
-                                    program=(worker,)) == 0
-    on_two = json.loads((tmp_path / "two" / "checkpoint.json").read_text())["history"]
-    alone = run_grip(configs(**CANDIDATES)[0], str(tmp_path / "one"), log=lambda s: None, artifacts=False)
-    assert [h["k"] for h in on_two] == [h["k"] for h in alone] == [1, 2, 3, 4]
-    np.testing.assert_allclose([h["x"] for h in on_two], [h["x"] for h in alone], atol=1e-6)
-    np.testing.assert_allclose([h["score"] for h in on_two], [h["score"] for h in alone],
-                               rtol=bench_distributed.TOLERANCE["max_rel_reward_diff"])
-    assert len({round(h["score"], 6) for h in on_two}) > 1  # the candidates were trained, not copied

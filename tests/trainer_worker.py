@@ -1,0 +1,29 @@
+"""One process of the two-process trainer test (tests/test_distributed.py): the suite's tiny
+trainer in both sync modes, each record written by the coordinator to OUT/SYNC.npz."""
+from __future__ import annotations
+
+import os
+import sys
+
+import mjx_chop
+from mjx_chop import distributed
+
+distributed.initialize()  # before any array: the CPU collectives are chosen at backend start
+mjx_chop.enable_compilation_cache()
+
+
+def main(out: str) -> int:
+    from mjx_chop.bench import distributed as bench_distributed
+    from mjx_chop.control.ppo import SYNC_MODES
+
+    ppo, tracking = bench_distributed.bench_config(tiny=True)
+    for sync in SYNC_MODES:
+        rec = bench_distributed.train(ppo, tracking, sync=sync)
+        if distributed.layout().is_coordinator:
+            bench_distributed.save_record(os.path.join(out, f"{sync}.npz"), rec)
+    distributed.barrier("trainer test done")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))
