@@ -188,7 +188,7 @@ def replicated(tree: Any, lay: Layout | None = None) -> Any:
 
     lay = lay or layout()
     sharding = NamedSharding(lay.mesh, P())
-    return jax.tree.map(lambda a: _from_global(np.asarray(a) if not _is_key(a) else a, sharding), tree)
+    return jax.tree.map(lambda a: _from_global(a, sharding), tree)
 
 
 def sharded(tree: Any, lay: Layout | None = None) -> Any:
