@@ -472,13 +472,17 @@ def cmd_bench_distributed(args: argparse.Namespace) -> int:
     """Data-parallel PPO over N local processes vs one process (or one worker's part of it)."""
     import mjx_chop
     from mjx_chop.bench import distributed as bench_distributed
+    from mjx_chop.sim.backends import IMPLS
 
+    if args.impl not in IMPLS:
+        raise unknown("impl", args.impl, IMPLS)
     mjx_chop.enable_compilation_cache()
     if args.worker:
-        bench_distributed.worker(args.worker, tiny=args.tiny, sync=args.sync)
+        bench_distributed.worker(args.worker, tiny=args.tiny, sync=args.sync, impl=args.impl)
         return 0
-    bench_distributed.run(args.compare, None if args.tiny and args.out == _BENCH_DISTRIBUTED else args.out,
-                          tiny=args.tiny, command=_command())
+    out = args.out or (_BENCH_DISTRIBUTED if args.impl == "c" else _BENCH_DISTRIBUTED.replace(".json", f"_{args.impl}.json"))
+    bench_distributed.run(args.compare, None if args.tiny and not args.out else out, tiny=args.tiny,
+                          command=_command(), impl=args.impl)
     return 0
 
 
@@ -645,7 +649,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--tiny", action="store_true", help="the test suite's tiny trainer and task (seconds)")
     s.add_argument("--worker", default=None, metavar="OUT", help=argparse.SUPPRESS)
     s.add_argument("--sync", default="gradients", help=argparse.SUPPRESS)
-    s.add_argument("--out", default=_BENCH_DISTRIBUTED, help="JSON file (not written with --tiny unless given)")
+    s.add_argument("--impl", default="c", help="backend: c (native, default), jax or warp (MJX, each process on "
+                   "its first local device)")
+    s.add_argument("--out", default=None, help="JSON file (default experiments/results/bench_distributed.json, "
+                   "bench_distributed_IMPL.json for MJX; not written with --tiny unless given)")
     s.set_defaults(fn=cmd_bench_distributed)
     s = sub.add_parser("bench-sim", help="env-steps/s per backend and batch vs native MuJoCo")
     s.add_argument("--impl", default="c,jax", help="comma list of backends")

@@ -191,7 +191,6 @@ def test_grip_all_styles_and_bo_candidates_split_over_two_processes(tmp_path) ->
 def test_sweep_groups_split_over_two_processes_and_resume_on_one(tmp_path) -> None:
     """The tiny impratio sweep's two groups train one per process (one program each) for the first
     call; the checkpoint resumes in one process and ends where the one-process sweep ends."""
-    import json
 
     from test_sweep import TINY
 
@@ -221,3 +220,24 @@ class _FakeMesh:
         self.size = size
 
 
+
+
+@pytest.mark.extended  # ~4 min (MJX compiles once per process): make test-extended
+def test_mjx_trains_on_two_processes_like_one(tmp_path) -> None:
+    """impl 'jax' on two processes × 2 envs: both processes end with the same parameters (the
+    update is replicated, not per process), and the learning curve is the one-process one within
+    MJX's tolerance (its solver's iteration count depends on an env's batch companions). Before
+    the backend put the MJX model on the process's own device, process 1 refused to trace
+    ("closing over jax.Array that spans non-addressable devices")."""
+    ppo, tracking = bench_distributed.bench_config(tiny=True, impl="jax")
+    worker = os.path.join(os.path.dirname(__file__), "trainer_worker.py")
+    assert distributed.launch_local([str(tmp_path), "jax"], 2, 1, timeout_s=2 * TWO_PROCESS_TIMEOUT_S,
+                                    program=(worker,)) == 0
+    first, second = (bench_distributed.load_record(str(tmp_path / f"jax_{pid}.npz")) for pid in (0, 1))
+    assert (first["processes"], first["shards"]) == (2, 2)
+    for a, b in zip(first["params"], second["params"]):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(first["reward_per_epoch"], second["reward_per_epoch"])
+    single = bench_distributed.train(ppo, tracking)
+    cmp = bench_distributed.compare(single, first, bench_distributed.tolerance("jax"))
+    assert cmp["same_result"], cmp

@@ -1,5 +1,7 @@
-"""One process of the two-process trainer test (tests/test_distributed.py): the suite's tiny
-trainer in both sync modes, each record written by the coordinator to OUT/SYNC.npz."""
+"""One process of the two-process trainer tests (tests/test_distributed.py): the suite's tiny
+trainer. ``OUT`` alone: native backend, both sync modes, each record written by the coordinator
+to OUT/SYNC.npz. ``OUT jax``: MJX, sync "gradients", every process writes OUT/jax_PID.npz (the
+test checks that the processes hold the same parameters)."""
 from __future__ import annotations
 
 import os
@@ -12,18 +14,21 @@ distributed.initialize()  # before any array: the CPU collectives are chosen at 
 mjx_chop.enable_compilation_cache()
 
 
-def main(out: str) -> int:
+def main(out: str, impl: str = "c") -> int:
     from mjx_chop.bench import distributed as bench_distributed
     from mjx_chop.control.ppo import SYNC_MODES
 
-    ppo, tracking = bench_distributed.bench_config(tiny=True)
-    for sync in SYNC_MODES:
+    ppo, tracking = bench_distributed.bench_config(tiny=True, impl=impl)
+    lay = distributed.layout()
+    for sync in SYNC_MODES if impl == "c" else SYNC_MODES[:1]:
         rec = bench_distributed.train(ppo, tracking, sync=sync)
-        if distributed.layout().is_coordinator:
+        if impl != "c":
+            bench_distributed.save_record(os.path.join(out, f"{impl}_{lay.process_id}.npz"), rec)
+        elif lay.is_coordinator:
             bench_distributed.save_record(os.path.join(out, f"{sync}.npz"), rec)
     distributed.barrier("trainer test done")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    sys.exit(main(*sys.argv[1:]))

@@ -35,17 +35,33 @@ from mjx_chop.io import atomic_write_bytes, provenance, write_json
 # the first epoch's reward, 3e-3 by epoch 6, 3e-2 by epoch 10). A wrong shard slice (two shards
 # drawing the same noise) moves the first epoch's reward by far more than 1e-5.
 TOLERANCE = {"first_epoch_rel_reward_diff": 1e-5, "first_call_param_ratio": 0.05, "max_rel_reward_diff": 0.05}
+# MJX (impl 'jax'/'warp') is looser: its constraint solver iterates to a tolerance in a
+# while_loop, and under vmap every env iterates until the slowest of its batch has converged, so
+# an env's physics depends on which envs share its batch (measured, one process, tiny task: the
+# same 2 envs stepped in a batch of 4 vs of 2 differ by 2.9e-3 in their first step's reward;
+# two processes × 2 envs vs one × 4: first epoch's reward 4.5e-4 apart, parameters 0.086 of
+# their change after one epoch).
+MJX_TOLERANCE = {"first_epoch_rel_reward_diff": 5e-3, "first_call_param_ratio": 0.3, "max_rel_reward_diff": 0.05}
 
 
-def bench_config(tiny: bool = False) -> tuple[PPOConfig, TrackingConfig]:
+def tolerance(impl: str) -> dict[str, float]:
+    """The bounds of ``compare`` for a backend: bit-level for native MuJoCo, MJX's for MJX."""
+    return TOLERANCE if impl == "c" else MJX_TOLERANCE
+
+
+def bench_config(tiny: bool = False, impl: str = "c") -> tuple[PPOConfig, TrackingConfig]:
     """The benchmark's PPO and task: the cpu budget's batch on the full standard scene, or (tests)
-    the suite's tiny trainer on its shortened task."""
+    the suite's tiny trainer on its shortened task; on ``impl`` (MJX: the scene without noslip,
+    which MJX refuses)."""
+    tracking = TrackingConfig(impl="c", episode_steps=20) if tiny else TrackingConfig(impl="c")
+    if impl != "c":
+        tracking = dataclasses.replace(tracking, impl=impl, scene=dataclasses.replace(tracking.scene, noslip_iterations=0))
     if tiny:
         ppo = PPOConfig(num_envs=4, unroll_length=16, num_epochs=2, epochs_per_call=1, minibatch_size=32,
                         updates_per_epoch=1, hidden=(32, 32), lr_policy=3e-4, lr_value=1e-3, sigma_start=0.05,
                         sigma_end=0.01, sigma_decay_steps=128)
-        return ppo, TrackingConfig(impl="c", episode_steps=20)
-    return cpu_budget(epochs_per_call=2, num_epochs=10, imitation_steps=0), TrackingConfig(impl="c")
+        return ppo, tracking
+    return cpu_budget(epochs_per_call=2, num_epochs=10, imitation_steps=0), tracking
 
 
 def train(ppo: PPOConfig, tracking: TrackingConfig, seed: int = 0, sync: str = "gradients") -> dict[str, Any]:
@@ -100,9 +116,9 @@ def load_record(path: str) -> dict[str, Any]:
                 "first_call_params": [z[f"first_call_{i}"] for i in range(n)]}
 
 
-def worker(out: str, tiny: bool = False, seed: int = 0, sync: str = "gradients") -> None:
+def worker(out: str, tiny: bool = False, seed: int = 0, sync: str = "gradients", impl: str = "c") -> None:
     """One process's part (``mjx-chop bench-distributed --worker OUT``); the coordinator writes OUT."""
-    ppo, tracking = bench_config(tiny)
+    ppo, tracking = bench_config(tiny, impl)
     rec = train(ppo, tracking, seed, sync)
     if distributed.layout().is_coordinator:
         save_record(out, rec)
@@ -116,7 +132,7 @@ def _distance_ratio(a: list[np.ndarray], b: list[np.ndarray], start: list[np.nda
     return diff / max(moved, 1e-12)
 
 
-def compare(single: dict[str, Any], multi: dict[str, Any]) -> dict[str, float | bool]:
+def compare(single: dict[str, Any], multi: dict[str, Any], bounds: dict[str, float] = TOLERANCE) -> dict[str, float | bool]:
     """How far two runs from the same key and parameters are apart:
 
     * ``first_epoch_rel_reward_diff`` — the first epoch's training reward (same parameters, so
@@ -129,10 +145,10 @@ def compare(single: dict[str, Any], multi: dict[str, Any]) -> dict[str, float | 
       rounding compounds through contact physics and the KL-adaptive step's thresholds, as it
       would between any two float orders).
 
-    ``same_result``: same start and the bounded three within ``TOLERANCE``."""
+    ``same_result``: same start and the bounded three within ``bounds`` (``tolerance(impl)``)."""
     r1, r2 = single["reward_per_epoch"], multi["reward_per_epoch"]
     if len(r1) != len(r2):
-        return {k: np.inf for k in TOLERANCE} | {"final_param_ratio": np.inf, "same_start": False, "same_result": False}
+        return {k: np.inf for k in bounds} | {"final_param_ratio": np.inf, "same_start": False, "same_result": False}
     rel = np.abs(r1 - r2) / np.maximum(np.abs(r1), 1e-6)
     same_start = all(np.array_equal(a, b) for a, b in zip(single["initial_params"], multi["initial_params"]))
     out = {"first_epoch_rel_reward_diff": float(rel[0]),
@@ -141,23 +157,25 @@ def compare(single: dict[str, Any], multi: dict[str, Any]) -> dict[str, float | 
            "max_rel_reward_diff": float(np.max(rel)),
            "final_param_ratio": _distance_ratio(single["params"], multi["params"], single["initial_params"]),
            "same_start": same_start}
-    out["same_result"] = bool(same_start and all(out[k] <= TOLERANCE[k] for k in TOLERANCE))
+    out["same_result"] = bool(same_start and all(out[k] <= bounds[k] for k in bounds))
     return out
 
 
 def run(processes: int = 2, out: str | None = "experiments/results/bench_distributed.json", tiny: bool = False,
-        command: str = "", timeout_s: float = 1800, rounds: int = 2) -> dict[str, Any]:
-    """One process × every core, then ``processes`` × (cores ÷ processes), same config and key."""
+        command: str = "", timeout_s: float = 1800, rounds: int = 2, impl: str = "c") -> dict[str, Any]:
+    """One process × every core, then ``processes`` × (cores ÷ processes), same config and key,
+    on backend ``impl`` (MJX: each process on its first local device)."""
     if processes < 2:
         raise ConfigError(f"--compare={processes} must be ≥ 2 (processes of the multi-process run)")
-    ppo, tracking = bench_config(tiny)
+    bounds = tolerance(impl)
+    ppo, tracking = bench_config(tiny, impl)
     if ppo.num_envs % processes or ppo.minibatch_size % processes:
         raise ConfigError(f"--compare={processes} does not divide the batch ({ppo.num_envs} envs, minibatches of "
                           f"{ppo.minibatch_size}); choose a divisor")
     origin = provenance(command, {"ppo": dataclasses.asdict(ppo), "tracking": tracking.to_dict(),
-                                  "processes": processes, "tiny": tiny})
+                                  "processes": processes, "tiny": tiny, "impl": impl})
     cores = os.cpu_count() or 1
-    argv = ["bench-distributed", "--worker"]
+    argv = ["bench-distributed", "--impl", impl, "--worker"]
     # The machine's speed drifts (±30 % here), so the runs alternate: ``rounds`` × (one process,
     # then N processes per sync mode), and one more one-process run at the end; every rate is the
     # mean over its runs.
@@ -176,20 +194,20 @@ def run(processes: int = 2, out: str | None = "experiments/results/bench_distrib
                 raise ConfigError(f"the {n}-process run failed (exit status {status})")
             recs.setdefault(name, []).append(load_record(path))
     for name, rs in recs.items():
-        if any(compare(rs[0], r)["first_epoch_rel_reward_diff"] != 0 for r in rs[1:]):
+        if any(compare(rs[0], r, bounds)["first_epoch_rel_reward_diff"] != 0 for r in rs[1:]):
             raise ConfigError(f"two runs of the same layout ({name}) differ: the trainer is not deterministic here")
     rates = {name: [r["samples_per_s"] for r in rs] for name, rs in recs.items()}
     single = dict(recs["single"][0], samples_per_s=float(np.mean(rates["single"])))
     multi = dict(recs[SYNC_MODES[0]][0], samples_per_s=float(np.mean(rates[SYNC_MODES[0]])))
     single_rates = rates["single"]
     others = {sync: {"samples_per_s": float(np.mean(rates[sync])), "runs_samples_per_s": rates[sync],
-                     "ratio": float(np.mean(rates[sync])) / single["samples_per_s"], **compare(single, recs[sync][0]),
+                     "ratio": float(np.mean(rates[sync])) / single["samples_per_s"], **compare(single, recs[sync][0], bounds),
                      "reward_per_epoch": recs[sync][0]["reward_per_epoch"].tolist()} for sync in SYNC_MODES}
     result = {"processes": processes, "samples_per_s": multi["samples_per_s"],
               "single_process_samples_per_s": single["samples_per_s"], "single_process_runs_samples_per_s": single_rates,
               "runs_samples_per_s": rates[SYNC_MODES[0]], "rounds": rounds, "pinned_cores": distributed.core_groups(processes) is not None,
               "ratio": multi["samples_per_s"] / single["samples_per_s"],
-              **compare(single, multi), "tolerance": TOLERANCE, "sync": SYNC_MODES[0], "by_sync": others,
+              **compare(single, multi, bounds), "tolerance": bounds, "impl": impl, "sync": SYNC_MODES[0], "by_sync": others,
               "threads_per_process": multi["threads_per_process"], "single_process_threads": single["threads_per_process"],
               "num_envs": ppo.num_envs, "epochs": ppo.num_epochs, "timed_epochs": ppo.num_epochs - ppo.epochs_per_call,
               "reward_per_epoch": {"single": single["reward_per_epoch"].tolist(), "multi": multi["reward_per_epoch"].tolist()},

@@ -93,6 +93,16 @@ class Backend:
         raise NotImplementedError
 
 
+def _local_device(impl: str) -> jax.Device:
+    """This process's first device MJX ``impl`` runs on (Warp: a CUDA GPU when there is one)."""
+    if impl == "warp":
+        gpus = [d for d in jax.local_devices() if d.platform == "gpu"]
+        if gpus:
+            return gpus[0]
+        return jax.local_devices(backend="cpu")[0]
+    return jax.local_devices()[0]
+
+
 class MjxBackend(Backend):
     """MJX (JAX or Warp implementation)."""
 
@@ -116,14 +126,17 @@ class MjxBackend(Backend):
         if model.opt.integrator == mujoco.mjtIntegrator.mjINT_DISCRETE:
             raise ConfigError(f"integrator 'discrete' cannot be honoured by impl {impl!r} (MJX has no discrete "
                               "integrator); allowed there: implicitfast, euler — use impl 'c' for discrete")
-        self.mjx_model = mjx.put_model(model, impl=impl)
+        # MJX's default device is jax.devices()[0], which under jax.distributed is process 0's;
+        # every other process would then close over arrays it cannot address.
+        self.device = _local_device(impl)
+        self.mjx_model = mjx.put_model(model, device=self.device, impl=impl)
 
     def _model(self, params: PhysicsParams | None):
         return self.mjx_model if params is None else apply_to_mjx(self.mjx_model, params)
 
     def init(self, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array, params: PhysicsParams | None = None) -> Physics:
         m = self._model(params)
-        data = mjx.make_data(self.mjx_model, impl=self.impl)
+        data = mjx.make_data(self.mjx_model, device=self.device, impl=self.impl)
         data = data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
         return _from_mjx(mjx.forward(m, data))
 
