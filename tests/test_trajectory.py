@@ -2,10 +2,13 @@
 path around an obstacle checked with native MuJoCo collision at 1 ms resolution."""
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import pytest
 
 from mjx_chop.planner.trajectory import Obstacles, bezier, duration, plan_path, sample_path
 
@@ -20,18 +23,41 @@ def test_bezier_end_points_exact() -> None:
     np.testing.assert_allclose(bezier(control, 1.0), control[3], atol=1e-7)
 
 
-def test_free_path_is_straight() -> None:
+LINESEARCHES = ("grid", "zoom")
+
+
+@pytest.mark.parametrize("linesearch", LINESEARCHES)
+def test_free_path_is_straight(linesearch: str) -> None:
     p0, p3 = jnp.array([0.0, -0.2, 0.3]), jnp.array([0.1, 0.2, 0.35])
     far = Obstacles(jnp.asarray(-1.0), jnp.zeros((0, 3)), jnp.zeros(0))
-    res = jax.jit(plan_path)(jax.random.key(0), p0, p3, Q_FLAT, Q_FLAT, OFFSETS, far)
+    # from lifted starts only (the straight start is the optimum itself)
+    res = jax.jit(functools.partial(plan_path, n_starts=2, base_lift=0.05, linesearch=linesearch))(
+        jax.random.key(0), p0, p3, Q_FLAT, Q_FLAT, OFFSETS, far)
     straight = float(jnp.linalg.norm(p3 - p0))
     assert abs(float(res.length) - straight) < 0.005 * straight
 
 
-def test_path_around_a_sphere_is_collision_free_in_mujoco() -> None:
-    p0, p3 = jnp.array([0.0, -0.25, 0.06]), jnp.array([0.0, 0.25, 0.06])
-    obstacles = Obstacles(jnp.asarray(0.0), jnp.array([[0.0, 0.0, 0.04]]), jnp.array([0.04]))
-    res = jax.jit(plan_path)(jax.random.key(1), p0, p3, Q_FLAT, Q_FLAT, OFFSETS, obstacles)
+SPHERE_PROBLEM = (jnp.array([0.0, -0.25, 0.06]), jnp.array([0.0, 0.25, 0.06]),
+                  Obstacles(jnp.asarray(0.0), jnp.array([[0.0, 0.0, 0.04]]), jnp.array([0.04])))
+
+
+def test_grid_and_zoom_line_searches_reach_the_same_cost() -> None:
+    """The batch-friendly grid line search (every step size at once) ends where the strong-Wolfe
+    zoom search ends, on the sphere problem from the same starts (20 iterations, the planner's)."""
+    p0, p3, obstacles = SPHERE_PROBLEM
+    costs = {ls: float(jax.jit(functools.partial(plan_path, iterations=20, n_starts=3, linesearch=ls))(
+        jax.random.key(1), p0, p3, Q_FLAT, Q_FLAT, OFFSETS, obstacles).cost) for ls in LINESEARCHES}
+    straight_cost = float(jax.jit(functools.partial(plan_path, iterations=0, n_starts=1))(
+        jax.random.key(1), p0, p3, Q_FLAT, Q_FLAT, OFFSETS, obstacles).cost)
+    assert costs["grid"] < 0.5 * straight_cost  # it optimized (the straight line runs through the sphere)
+    assert abs(costs["grid"] - costs["zoom"]) < 1e-3 * costs["zoom"], costs
+
+
+@pytest.mark.parametrize("linesearch", LINESEARCHES)
+def test_path_around_a_sphere_is_collision_free_in_mujoco(linesearch: str) -> None:
+    p0, p3, obstacles = SPHERE_PROBLEM
+    res = jax.jit(functools.partial(plan_path, linesearch=linesearch))(jax.random.key(1), p0, p3, Q_FLAT, Q_FLAT,
+                                                                        OFFSETS, obstacles)
     assert float(res.min_clearance) > 0.0
     assert float(res.length) > float(jnp.linalg.norm(p3 - p0))  # it had to go round
     # Native check: a capsule stick moved along the path at 1 ms steps never touches the table

@@ -15,7 +15,7 @@ from mjx_chop.planner.tasks import generate
 
 
 OBSTACLE_RADIUS = 0.015  # m
-TASK_QUERIES, TASK_CHUNK = 256, 64  # batched planning of the relocation task distribution
+TASK_QUERIES, TASK_CHUNK = 256, 128  # batched planning of the relocation task distribution (128 per call: 204–218 plans/s vs 186–200 at 64 and 165–199 at 256, grid line search, 512 queries)
 
 
 def obstacle_beside(xy, tgt) -> list[float]:

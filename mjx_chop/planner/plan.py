@@ -76,7 +76,11 @@ class PlannerConfig:
     max_steps: int = 600  # fixed trajectory length (6 s); longer plans are refused
     # Path optimization budget. Defaults are the real-time setting measured on the 2-core CPU
     # (bench-plan: 20 queries with an obstacle each); ``FINE`` is the thorough one (cost sampled at
-    # ≤10 ms, 8 starts). The zoom (strong Wolfe) line search: Armijo backtracking, once the float32
+    # ≤10 ms, 8 starts). The grid line search (10 step sizes at once per L-BFGS iteration) ends
+    # where the zoom (strong Wolfe) one ends — 64 task-distribution queries: costs within 6e-8,
+    # the same statuses on 256 — and batches: vmapped over 64 queries the paths cost 1.6 ms per
+    # query vs 9.5 with zoom, whose while loops run until the slowest path of the batch is done
+    # (one query alone: 4.4 ms with zoom). Armijo backtracking, once the float32
     # cost stops decreasing near the optimum, failed every trial and spent its 8 steps in each of
     # the last iterations (twice the time, and 1 more of 20 bench queries collided). 2, 3 and 4
     # starts gave the same statuses on 80 random queries with an obstacle (60 ok, 3 collide), but
@@ -85,7 +89,7 @@ class PlannerConfig:
     path_samples: int = 48  # cost integration points per path
     path_starts: int = 3
     path_iterations: int = 20
-    path_linesearch: str = "zoom"
+    path_linesearch: str = "grid"
     margin: float = 0.01  # m, clog barrier margin
     relocate_lift: float = 0.04  # m: the relocate path's starts lift the object off the table first
     # m: the carried object keeps above carry_height · 4s(1 − s) over the table along the relocate

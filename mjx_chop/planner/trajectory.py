@@ -101,14 +101,16 @@ def path_cost(inner: jax.Array, p0: jax.Array, p3: jax.Array, rotated: jax.Array
 def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: jax.Array, offsets: jax.Array,
               obstacles: Obstacles, radius: jax.Array | float = 0.004, margin: float = 0.01, n_samples: int = 64,
               n_starts: int = 8, iterations: int = 100, barrier_weight: float = 1.0,
-              lift: float = 0.1, linesearch: str = "zoom", base_lift: jax.Array | float = 0.0,
+              lift: float = 0.1, linesearch: str = "grid", base_lift: jax.Array | float = 0.0,
               soft_table: jax.Array | None = None, table_radius: jax.Array | None = None,
               carry_height: jax.Array | float = 0.0) -> PathResult:
     """Optimize the two inner control points from ``n_starts`` starts (straight line + random
     lifts up to ``lift`` m; every start raised by ``base_lift`` m, e.g. to lift a carried object off
-    the table first), keep the cheapest. ``linesearch``: "zoom" (strong Wolfe, optax's
-    default for L-BFGS) or "backtracking" (Armijo; cheaper per trial, but it fails every trial once
-    the float32 cost stalls near the optimum, so it is slower overall in practice)."""
+    the table first), keep the cheapest. ``linesearch``: "grid" (``GRID_STEPS`` tried at once per
+    iteration: the same work for every path, so a vmapped batch of paths costs what its paths
+    cost), "zoom" (strong Wolfe, optax's default for L-BFGS; a while loop per iteration) or
+    "backtracking" (Armijo; cheaper per trial, but it fails every trial once the float32 cost
+    stalls near the optimum, so it is slower overall in practice)."""
     straight = jnp.stack([p0 + (p3 - p0) / 3.0, p0 + 2.0 * (p3 - p0) / 3.0]) + jnp.array([0.0, 0.0, 1.0]) * base_lift
     noise = jax.random.uniform(key, (n_starts, 2, 3), minval=-0.5, maxval=1.0) * lift
     noise = noise.at[0].set(0.0)
@@ -121,12 +123,15 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
         return path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight, soft_table,
                          table_radius, carry_height)[0]
 
+    if linesearch == "grid":
+        return _best_path(p0, p3, jax.vmap(lambda v0: _lbfgs_grid(objective, v0, iterations))(starts), rotated,
+                          obstacles, radius, margin, barrier_weight, soft_table, table_radius, carry_height)
     if linesearch == "zoom":
         search = optax.scale_by_zoom_linesearch(max_linesearch_steps=8)
     elif linesearch == "backtracking":
         search = optax.scale_by_backtracking_linesearch(max_backtracking_steps=8, store_grad=True)
     else:
-        raise ValueError(f"linesearch {linesearch!r}; allowed: zoom, backtracking")
+        raise ValueError(f"linesearch {linesearch!r}; allowed: zoom, backtracking, grid")
     opt = optax.lbfgs(linesearch=search)
     value_and_grad = optax.value_and_grad_from_state(objective)
 
@@ -137,11 +142,42 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
             updates, state = opt.update(grad, state, v, value=value, grad=grad, value_fn=objective)
             return (optax.apply_updates(v, updates), state), None
         (v, _), _ = jax.lax.scan(step, (v0, opt.init(v0)), None, length=iterations)
-        cost, (length, min_clear) = path_cost(v, p0, p3, rotated, obstacles, radius, margin, barrier_weight,
-                                              soft_table, table_radius, carry_height)
-        return v, cost, length, min_clear
+        return v
 
-    vs, costs, lengths, clears = jax.vmap(run)(starts)
+    return _best_path(p0, p3, jax.vmap(run)(starts), rotated, obstacles, radius, margin, barrier_weight, soft_table,
+                      table_radius, carry_height)
+
+
+# Step sizes the grid line search tries at once along each L-BFGS direction: 2, 1, ½, …, 2⁻⁸.
+GRID_STEPS = 2.0 ** -jnp.arange(-1, 9, dtype=jnp.float32)
+
+
+def _lbfgs_grid(objective, v0: jax.Array, iterations: int) -> jax.Array:
+    """``iterations`` L-BFGS steps from v0, each along the direction with the step of
+    ``GRID_STEPS`` of least cost (all evaluated together; no step where none decreases the cost).
+    No loop depends on the data, so vmapped over many paths every path does the same work, where a
+    zoom line search's while loop runs until the slowest path of the batch is done."""
+    lbfgs = optax.scale_by_lbfgs()
+
+    def step(carry, _):
+        v, state = carry
+        value, grad = jax.value_and_grad(objective)(v)
+        direction, state = lbfgs.update(grad, state, v)
+        trial = jax.vmap(lambda a: objective(v - a * direction))(GRID_STEPS)
+        best = jnp.argmin(jnp.where(jnp.isfinite(trial), trial, jnp.inf))
+        alpha = jnp.where(trial[best] < value, GRID_STEPS[best], 0.0)
+        return (v - alpha * direction, state), None
+
+    (v, _), _ = jax.lax.scan(step, (v0, lbfgs.init(v0)), None, length=iterations)
+    return v
+
+
+def _best_path(p0, p3, vs, rotated, obstacles, radius, margin, barrier_weight, soft_table, table_radius,
+               carry_height) -> PathResult:
+    """The cheapest of the optimized inner points ``vs`` (starts, 6)."""
+    costs, (lengths, clears) = jax.vmap(lambda v: path_cost(v, p0, p3, rotated, obstacles, radius, margin,
+                                                             barrier_weight, soft_table, table_radius,
+                                                             carry_height))(vs)
     best = jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf))
     control = jnp.concatenate([p0[None], vs[best].reshape(2, 3), p3[None]])
     return PathResult(control=control, length=lengths[best], cost=costs[best], min_clearance=clears[best])
