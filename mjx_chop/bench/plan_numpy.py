@@ -144,7 +144,7 @@ def plan_numpy(planner: Planner, query: PlanQuery, seed: int = 0) -> dict:
     yaw = float(query.object_yaw)
     stick_quat = np.asarray(query.stick_quat, float)
     frame_pos, frame_rot = np.asarray(planner.frame.pos, float), np.asarray(planner.frame.rot, float)
-    best = None
+    scored = []
     for b in bins:
         e = np.asarray(grid.centre(int(b)), float)
         r_obj = _rz(e[0]) @ _ry(e[1]) @ _rx(e[2])
@@ -160,11 +160,17 @@ def plan_numpy(planner: Planner, query: PlanQuery, seed: int = 0) -> dict:
         quat = _mat_to_quat(rot)
         theta = 2 * np.arccos(min(abs(float(np.dot(quat, stick_quat))), 1.0))
         score = np.log(max(probs[b], 1e-30)) + np.log(max(p_reach, 1e-30)) - cfg.continuity_gain * theta
+        scored.append((score, pos, rot, quat, phi_touch))
+    # best score first, the arm IK verifies (at most reach_candidates of them); the first that passes wins
+    scored.sort(key=lambda c: -c[0])
+    best = None
+    for score, pos, rot, quat, phi_touch in scored[: cfg.reach_candidates]:
         palm_rot = rot @ frame_rot.T
         ok1 = arm_ik(pos - palm_rot @ frame_pos, palm_rot, np.zeros(7), cfg.n_swivel)[1]
         ok2 = arm_ik(pos + tgt - obj_pos - palm_rot @ frame_pos, palm_rot, np.zeros(7), cfg.n_swivel)[1]
-        if ok1 and ok2 and (best is None or score > best[0]):
+        if ok1 and ok2:
             best = (score, pos, rot, quat, phi_touch)
+            break
     if best is None:
         return {"status": "unreachable", "lengths": [0.0, 0.0], "n_steps": 0}
     _, grasp_pos, grasp_rot, grasp_quat, phi_touch = best

@@ -50,11 +50,18 @@ SYMMETRY_YAWS = (0.0, 0.5 * np.pi, np.pi, -0.5 * np.pi)  # candidate copies abou
 class PlannerConfig:
     """Everything that changes a plan (saved with it)."""
 
-    top_k: int = 10  # n_c candidates from the configuration network (paper), × len(SYMMETRY_YAWS) copies
+    # n_c candidates from the configuration network (the paper's 10), × len(SYMMETRY_YAWS) copies;
+    # the arm IK checks the reach_candidates best-scored of them. Measured on 512 task-distribution
+    # queries (grid line search, 128 per call): n_c 10, all checked: 92.8 % plan, 166–197 plans/s;
+    # 20 all: 97.3 %, 121/s; 30 all: 98.6 %, 126/s; 30 with 40 checked: 98.6 %, 176/s; 30/20:
+    # 98.4 %, 223/s; 30/12: 97.3 %, 272/s; 20/12: 96.5 %, 269/s. The failures at n_c 10 were
+    # mostly "no reachable grasp" and "target unreachable": the right grasp was there, ranked lower.
+    top_k: int = 30
     continuity_gain: float = 5.0  # ξ = exp(−gain Θ) (paper)
     refine_steps: int = 10  # Adam steps from each candidate bin's centre on the grasp metric
     refine_lr: float = 0.05  # rad
     reach_checks: int = 4  # arm-IK checks along each candidate's straight approach and relocation
+    reach_candidates: int | None = 16  # how many of the best-scored candidates get those checks (None: all)
     speed: float = 0.25  # m/s along the paths (paper)
     # rad/s: the approach also lasts at least its turn ÷ this (None: no bound). A held grip slips
     # when the hand turns fast (measured: the standard grip lost 2–8 cm of stick in 0.5 s with one
@@ -271,7 +278,14 @@ class Planner:
             final = jnp.all(jax.vmap(ok, in_axes=(0, None))(rel_pos, r))
             return grasp, final
 
-        grasp_ok, final_ok = jax.vmap(reachable_along)(pos, quat, rot)
+        # The arm IK checks only the best-scored candidates among the copies allowed for this object:
+        # the networks rank, the IK verifies.
+        n_all = score.shape[0]
+        n_check = n_all if cfg.reach_candidates is None else min(cfg.reach_candidates, n_all)
+        _, check = jax.lax.top_k(jnp.where(valid, score, -jnp.inf), n_check)
+        checked_grasp, checked_final = jax.vmap(reachable_along)(pos[check], quat[check], rot[check])
+        grasp_ok = jnp.zeros(n_all, bool).at[check].set(checked_grasp)
+        final_ok = jnp.zeros(n_all, bool).at[check].set(checked_final)
         # The open sticks at the grasp and the closed ones at the target must not touch other objects.
         open_pts = jax.vmap(self.stick_offsets)(phi_touch + cfg.open_extra)  # (k·S, 4, 3)
         shut_pts = jax.vmap(self.stick_offsets)(phi_grasp)
