@@ -437,3 +437,27 @@ def test_sequence_queries_start_where_the_arm_is(planner, start) -> None:
     np.testing.assert_allclose(np.asarray(qs.target_pos[:, :2]), np.asarray(goals), atol=1e-7)
     np.testing.assert_allclose(np.asarray(qs.stick_phi), [0.0, 0.1, 0.2], atol=1e-7)
     assert qs.obstacles.centres.shape == (3, 0, 3)
+
+
+def test_ik_on_the_best_scored_candidates_picks_what_checking_all_picks(planner, start) -> None:
+    """The arm IK verifies only the ``reach_candidates`` best-scored candidates; when that finds a
+    usable grasp it is the one checking every candidate finds (every better-scored candidate was
+    among those checked), so only the share of failures can differ."""
+    import dataclasses
+
+    from mjx_chop.planner.tasks import sample_queries
+
+    q = sample_queries(jax.random.key(5), 12, start)
+    every = Planner(planner.geom, planner.frame, planner.params[0], planner.params[1],
+                    dataclasses.replace(planner.config, reach_candidates=None))
+    chosen = {}
+    for name, p in (("some", planner), ("every", every)):
+        sel = jax.jit(jax.vmap(p.select, in_axes=(None, 0)))(p.params, q)
+        chosen[name] = (np.asarray(sel["chosen"]), np.asarray(jnp.any(sel["usable"], axis=-1)),
+                        int(np.sum(np.asarray(sel["grasp_ok"] | sel["final_ok"]))))
+    assert planner.config.reach_candidates < 4 * planner.config.top_k
+    found = chosen["some"][1]
+    assert found.sum() >= 10  # most of these queries have a usable grasp among the checked ones
+    np.testing.assert_array_equal(chosen["some"][0][found], chosen["every"][0][found])
+    assert np.all(chosen["every"][1][found])
+    assert chosen["some"][2] < chosen["every"][2]  # fewer candidates were checked at all
