@@ -189,6 +189,9 @@ def _slerp_np(a, b, t):
 
 
 def test_planned_paths_avoid_table_and_obstacle_in_mujoco(planner, start) -> None:
+    """At 1 ms resolution in native MuJoCo: sticks clear of the table and the other object, the
+    carried object clear of the other object, and neither stick touches the object before the
+    grasp phase closes them onto it (then both touch it, pressed by the plan's squeeze)."""
     query = _query(planner, start, obstacle=True)
     res = planner.plan(query)
     assert STATUS[int(res.status)] == "ok"
@@ -207,7 +210,8 @@ def test_planned_paths_avoid_table_and_obstacle_in_mujoco(planner, start) -> Non
     m = spec.compile()
     d = mujoco.MjData(m)
     fromto = np.zeros(6)
-    worst = {"sticks-table": np.inf, "sticks-obstacle": np.inf, "object-obstacle": np.inf}
+    worst = {"sticks-table": np.inf, "sticks-obstacle": np.inf, "object-obstacle": np.inf,
+             "sticks-object approaching": np.inf}
     for k in range(n - 1):
         for j in range(10):  # 1 ms
             u = j / 10.0
@@ -221,7 +225,18 @@ def test_planned_paths_avoid_table_and_obstacle_in_mujoco(planner, start) -> Non
                 worst["sticks-table"] = min(worst["sticks-table"], mujoco.mj_geomDistance(m, d, g, 0, 0.05, fromto))
                 worst["sticks-obstacle"] = min(worst["sticks-obstacle"], mujoco.mj_geomDistance(m, d, g, 1, 0.05, fromto))
             worst["object-obstacle"] = min(worst["object-obstacle"], mujoco.mj_geomDistance(m, d, 4, 1, 0.05, fromto))
+            if tr["phase"][k + 1] == 0:
+                worst["sticks-object approaching"] = min([worst["sticks-object approaching"]] + [
+                    mujoco.mj_geomDistance(m, d, g, 4, 0.05, fromto) for g in (2, 3)])
     assert all(v > 0 for v in worst.values()), worst
+    closed = int(np.nonzero(tr["phase"] == 2)[0][0])  # first relocating step: the grasp has closed
+    for i in range(2):
+        d.mocap_pos[i], d.mocap_quat[i] = tr["stick_pos"][closed, i], tr["stick_quat"][closed, i]
+    d.mocap_pos[2], d.mocap_quat[2] = tr["object_pos"][closed], tr["object_quat"][closed]
+    mujoco.mj_kinematics(m, d)
+    gaps = [mujoco.mj_geomDistance(m, d, g, 4, 0.05, fromto) for g in (2, 3)]
+    # touching (≤ 1 mm off) or pressed in by the plan's squeeze (its 0.01 rad closes the tips ~2 mm)
+    assert all(-3e-3 < x < 1e-3 for x in gaps), gaps
     straight = np.linalg.norm(np.asarray(query.target_pos - query.object_pos))
     assert float(res.path_length[1]) > straight + 0.01  # it went over the ball, not through it
 

@@ -360,6 +360,17 @@ class Planner:
         phi_grasp, phi_touch = cand["phi_grasp"][chosen], cand["phi_touch"][chosen]
         phi_open = phi_touch + cfg.open_extra
         obj_in_stick = quat_to_mat(grasp_quat).T @ (query.object_pos - grasp_pos)  # CoM in the grasp frame
+        # The approach ends at the pre-grasp: the object centred between the open tips, so neither
+        # stick touches it (at the grasp pose the lower stick does: only the upper one opens); the
+        # grasp phase then closes both onto it. The approach path keeps its carried points out of
+        # the object's core (a sphere of the half width the tips squeeze; the open tips clear it by
+        # half the extra opening).
+        identity = jnp.array([1.0, 0.0, 0.0, 0.0])
+        tips_touch = self.kin.tips(jnp.zeros(3), identity, phi_touch)
+        tips_open = self.kin.tips(jnp.zeros(3), identity, phi_open)
+        pregrasp_pos = grasp_pos + quat_to_mat(grasp_quat) @ (0.5 * (tips_touch[0] + tips_touch[1])
+                                                                - 0.5 * (tips_open[0] + tips_open[1]))
+        core_radius = 0.5 * jnp.linalg.norm(tips_touch[1] - tips_touch[0]) - self.geom.stick_radius
 
         if throw:
             release_com, release_vel, flight = self._release_state(query, grasp_pos)
@@ -386,11 +397,20 @@ class Planner:
         table_radii = jnp.stack([jnp.full(5, r_stick), jnp.full(5, r_stick).at[4].set(rest_height(query.shape))])
         offsets = jnp.stack([open_pts, carry_pts])
         starts = jnp.stack([query.stick_pos, grasp_pos])
-        ends = jnp.stack([grasp_pos, relocate_end])
+        ends = jnp.stack([pregrasp_pos, relocate_end])
+        # Obstacles per path: the approach also avoids the object's core; the relocate carries it
+        # (its extra sphere sits far below the table, out of every clearance).
+        far = jnp.array([0.0, 0.0, -1e3])
+        obstacles = Obstacles(jnp.stack([query.obstacles.table_z] * 2),
+                              jnp.stack([jnp.concatenate([query.obstacles.centres, query.object_pos[None]]),
+                                         jnp.concatenate([query.obstacles.centres, far[None]])]),
+                              jnp.stack([jnp.concatenate([query.obstacles.radii, core_radius[None]]),
+                                         jnp.concatenate([query.obstacles.radii, jnp.zeros(1)])]))
         q_starts = jnp.stack([query.stick_quat, grasp_quat])
         q_ends = jnp.stack([grasp_quat, relocate_quat])
 
         return {**cand, "usable": usable, "chosen": chosen, "grasp_pos": grasp_pos, "grasp_quat": grasp_quat,
+                "pregrasp_pos": pregrasp_pos, "path_obstacles": obstacles,
                 "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
                 "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing": swing,
                 "relocate_end": relocate_end, "relocate_quat": relocate_quat, "starts": starts, "ends": ends,
@@ -400,8 +420,8 @@ class Planner:
         """Stage 2: both Bézier paths, vmapped (PathResult with a leading axis of 2)."""
         cfg = self.config
 
-        def one_path(k, p0, p3, q0, q3, off, rad, lift, soft, t_rad):
-            return plan_path(k, p0, p3, q0, q3, off, query.obstacles, rad, cfg.margin, cfg.path_samples,
+        def one_path(k, p0, p3, q0, q3, off, rad, lift, soft, t_rad, obstacles):
+            return plan_path(k, p0, p3, q0, q3, off, obstacles, rad, cfg.margin, cfg.path_samples,
                              cfg.path_starts, cfg.path_iterations, cfg.barrier_weight,
                              linesearch=cfg.path_linesearch, base_lift=lift, soft_table=soft, table_radius=t_rad,
                              carry_height=cfg.carry_height)
@@ -409,7 +429,8 @@ class Planner:
         lifts = jnp.array([0.0, cfg.relocate_lift])
         soft = jnp.zeros((2, 5), bool).at[1, 4].set(True)  # the carried object vs the table
         return jax.vmap(one_path)(jax.random.split(key, 2), sel["starts"], sel["ends"], sel["q_starts"],
-                                  sel["q_ends"], sel["offsets"], sel["radii"], lifts, soft, sel["table_radii"])
+                                  sel["q_ends"], sel["offsets"], sel["radii"], lifts, soft, sel["table_radii"],
+                                  sel["path_obstacles"])
 
     def assemble(self, sel: dict[str, jax.Array], paths, query: PlanQuery, throw: bool = False) -> PlanResult:
         """Stage 3: the 100 Hz trajectory, the object, contacts and the arm IK along it."""
@@ -462,7 +483,8 @@ class Planner:
             release_stick = relocate_end
         by_phase = lambda a, b, c, d, e: jnp.select(  # noqa: E731
             [phase[:, None] == 0, phase[:, None] == 1, phase[:, None] == 2, phase[:, None] == 3], [a, b, c, d], e)
-        lower_pos = by_phase(pos_app, jnp.broadcast_to(grasp_pos, pos_app.shape), pos_rel, pos_throw,
+        closing = sel["pregrasp_pos"] + (grasp_pos - sel["pregrasp_pos"]) * _smooth(u)[:, None]  # with φ
+        lower_pos = by_phase(pos_app, closing, pos_rel, pos_throw,
                         jnp.broadcast_to(release_stick, pos_app.shape))
         lower_quat = by_phase(q_app, q_grasp, q_rel, q_throw, q_grasp)
         phi_now = query.stick_phi

@@ -148,6 +148,8 @@ def plan_path(key: jax.Array, p0: jax.Array, p3: jax.Array, q0: jax.Array, q3: j
                       table_radius, carry_height)
 
 
+TIE_TOLERANCE = 1e-5  # relative: path costs this close count as equal (the lower start index wins)
+
 # Step sizes the grid line search tries at once along each L-BFGS direction: 2, 1, ½, …, 2⁻⁸.
 GRID_STEPS = 2.0 ** -jnp.arange(-1, 9, dtype=jnp.float32)
 
@@ -174,11 +176,16 @@ def _lbfgs_grid(objective, v0: jax.Array, iterations: int) -> jax.Array:
 
 def _best_path(p0, p3, vs, rotated, obstacles, radius, margin, barrier_weight, soft_table, table_radius,
                carry_height) -> PathResult:
-    """The cheapest of the optimized inner points ``vs`` (starts, 6)."""
+    """The cheapest of the optimized inner points ``vs`` (starts, 6): the first start whose cost is
+    within ``TIE_TOLERANCE`` of the least, so that float rounding (a vmapped batch rounds otherwise
+    than one query) cannot flip the pick between two paths of equal cost (e.g. round either side
+    of an obstacle)."""
     costs, (lengths, clears) = jax.vmap(lambda v: path_cost(v, p0, p3, rotated, obstacles, radius, margin,
                                                              barrier_weight, soft_table, table_radius,
                                                              carry_height))(vs)
-    best = jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf))
+    costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
+    least = jnp.min(costs)
+    best = jnp.argmax(costs <= least + TIE_TOLERANCE * (1.0 + jnp.abs(least)))
     control = jnp.concatenate([p0[None], vs[best].reshape(2, 3), p3[None]])
     return PathResult(control=control, length=lengths[best], cost=costs[best], min_clearance=clears[best])
 
