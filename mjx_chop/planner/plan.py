@@ -95,7 +95,10 @@ class PlannerConfig:
     # detour for one approach ("trajectory too long") where 3 and 4 found the 8-cm path.
     path_samples: int = 48  # cost integration points per path
     path_starts: int = 3
-    path_iterations: int = 20
+    # 10 L-BFGS iterations with the grid line search: the same statuses as 14 and 20 on 512
+    # task-distribution queries (97.5 % plan) and on 100 bench queries with a ball beside the move
+    # (89 ok, 7 collide, 2 no grasp, 2 leave the reach); 269 vs 218 vs 151 plans/s batched.
+    path_iterations: int = 10
     path_linesearch: str = "grid"
     margin: float = 0.01  # m, clog barrier margin
     relocate_lift: float = 0.04  # m: the relocate path's starts lift the object off the table first
@@ -360,7 +363,7 @@ class Planner:
         phi_grasp, phi_touch = cand["phi_grasp"][chosen], cand["phi_touch"][chosen]
         phi_open = phi_touch + cfg.open_extra
         obj_in_stick = quat_to_mat(grasp_quat).T @ (query.object_pos - grasp_pos)  # CoM in the grasp frame
-        # The approach ends at the pre-grasp: the object centred between the open tips, so neither
+        # The approach ends at the pre-grasp: the object (about) centred between the open tips, so neither
         # stick touches it (at the grasp pose the lower stick does: only the upper one opens); the
         # grasp phase then closes both onto it. The approach path keeps its carried points out of
         # the object's core (a sphere of the half width the tips squeeze; the open tips clear it by
@@ -368,8 +371,9 @@ class Planner:
         identity = jnp.array([1.0, 0.0, 0.0, 0.0])
         tips_touch = self.kin.tips(jnp.zeros(3), identity, phi_touch)
         tips_open = self.kin.tips(jnp.zeros(3), identity, phi_open)
-        pregrasp_pos = grasp_pos + quat_to_mat(grasp_quat) @ (0.5 * (tips_touch[0] + tips_touch[1])
-                                                                - 0.5 * (tips_open[0] + tips_open[1]))
+        centring = quat_to_mat(grasp_quat) @ (0.5 * (tips_touch[0] + tips_touch[1]) - 0.5 * (tips_open[0] + tips_open[1]))
+        # never below the grasp: a low object's tips are near the table (capsules touched it by 0.4 mm)
+        pregrasp_pos = grasp_pos + centring.at[2].set(jnp.maximum(centring[2], 0.0))
         core_radius = 0.5 * jnp.linalg.norm(tips_touch[1] - tips_touch[0]) - self.geom.stick_radius
 
         if throw:
@@ -398,26 +402,24 @@ class Planner:
         offsets = jnp.stack([open_pts, carry_pts])
         starts = jnp.stack([query.stick_pos, grasp_pos])
         ends = jnp.stack([pregrasp_pos, relocate_end])
-        # Obstacles per path: the approach also avoids the object's core; the relocate carries it
-        # (its extra sphere sits far below the table, out of every clearance).
-        far = jnp.array([0.0, 0.0, -1e3])
-        obstacles = Obstacles(jnp.stack([query.obstacles.table_z] * 2),
-                              jnp.stack([jnp.concatenate([query.obstacles.centres, query.object_pos[None]]),
-                                         jnp.concatenate([query.obstacles.centres, far[None]])]),
-                              jnp.stack([jnp.concatenate([query.obstacles.radii, core_radius[None]]),
-                                         jnp.concatenate([query.obstacles.radii, jnp.zeros(1)])]))
+        # The approach also avoids the object's core (the relocate carries the object).
+        approach_obstacles = Obstacles(query.obstacles.table_z,
+                                       jnp.concatenate([query.obstacles.centres, query.object_pos[None]]),
+                                       jnp.concatenate([query.obstacles.radii, core_radius[None]]))
         q_starts = jnp.stack([query.stick_quat, grasp_quat])
         q_ends = jnp.stack([grasp_quat, relocate_quat])
 
         return {**cand, "usable": usable, "chosen": chosen, "grasp_pos": grasp_pos, "grasp_quat": grasp_quat,
-                "pregrasp_pos": pregrasp_pos, "path_obstacles": obstacles,
+                "pregrasp_pos": pregrasp_pos, "approach_obstacles": approach_obstacles,
                 "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
                 "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing": swing,
                 "relocate_end": relocate_end, "relocate_quat": relocate_quat, "starts": starts, "ends": ends,
                 "q_starts": q_starts, "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
 
     def optimize_paths(self, sel: dict[str, jax.Array], query: PlanQuery, key: jax.Array):
-        """Stage 2: both Bézier paths, vmapped (PathResult with a leading axis of 2)."""
+        """Stage 2: both Bézier paths (PathResult with a leading axis of 2: approach, relocate), each
+        against its own obstacles (not vmapped together: the approach has one sphere more, and a
+        sphere costs more than the rest of a path's cost)."""
         cfg = self.config
 
         def one_path(k, p0, p3, q0, q3, off, rad, lift, soft, t_rad, obstacles):
@@ -428,9 +430,11 @@ class Planner:
 
         lifts = jnp.array([0.0, cfg.relocate_lift])
         soft = jnp.zeros((2, 5), bool).at[1, 4].set(True)  # the carried object vs the table
-        return jax.vmap(one_path)(jax.random.split(key, 2), sel["starts"], sel["ends"], sel["q_starts"],
-                                  sel["q_ends"], sel["offsets"], sel["radii"], lifts, soft, sel["table_radii"],
-                                  sel["path_obstacles"])
+        keys = jax.random.split(key, 2)
+        paths = [one_path(keys[i], sel["starts"][i], sel["ends"][i], sel["q_starts"][i], sel["q_ends"][i],
+                          sel["offsets"][i], sel["radii"][i], lifts[i], soft[i], sel["table_radii"][i], obstacles)
+                 for i, obstacles in enumerate((sel["approach_obstacles"], query.obstacles))]
+        return jax.tree.map(lambda *a: jnp.stack(a), *paths)
 
     def assemble(self, sel: dict[str, jax.Array], paths, query: PlanQuery, throw: bool = False) -> PlanResult:
         """Stage 3: the 100 Hz trajectory, the object, contacts and the arm IK along it."""
