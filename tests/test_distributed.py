@@ -109,6 +109,8 @@ def test_processes_flag_refusals() -> None:
     assert r.returncode == 2 and "--compare=3 does not divide the batch" in r.stderr
     r = _cli("relocate", env_vars={distributed.ENV_COORDINATOR: "127.0.0.1:1"}, timeout=60)
     assert r.returncode == 2 and "MJX_CHOP_NUM_PROCESSES is not" in r.stderr
+    r = _cli("bench-distributed", "--impl", "mujoco", "--tiny", timeout=60)
+    assert r.returncode == 2 and "unknown impl 'mujoco'; allowed: jax, warp, c" in r.stderr
 
 
 def test_work_items_split_round_robin_over_processes() -> None:
