@@ -196,6 +196,8 @@ def test_refusals(env) -> None:
 
     with pytest.raises(ConfigError, match="budget"):
         RelocateRunConfig(budget="huge").validate()
+    with pytest.raises(ConfigError, match="num_epochs=0 must be ≥ 1"):
+        RelocateRunConfig(num_epochs=0).validate()
     with pytest.raises(ConfigError):
         RelocateRunConfig(style="no-such-style").validate()
     with pytest.raises(ConfigError, match="max_joint_speed=0"):

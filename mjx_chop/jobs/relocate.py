@@ -127,6 +127,8 @@ class RelocateRunConfig:
         self.env.validate()
         if self.throw_tasks < 0:
             raise ConfigError(f"throw_tasks={self.throw_tasks} must be ≥ 0")
+        if self.num_epochs is not None and self.num_epochs < 1:  # 0 used to mean the budget's
+            raise ConfigError(f"num_epochs={self.num_epochs} must be ≥ 1 (or unset: the budget's)")
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
