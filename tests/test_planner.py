@@ -476,3 +476,18 @@ def test_ik_on_the_best_scored_candidates_picks_what_checking_all_picks(planner,
     np.testing.assert_array_equal(chosen["some"][0][found], chosen["every"][0][found])
     assert np.all(chosen["every"][1][found])
     assert chosen["some"][2] < chosen["every"][2]  # fewer candidates were checked at all
+
+
+def test_without_the_pregrasp_the_approach_ends_at_the_grasp(planner, start) -> None:
+    """``pregrasp=False`` (the plans before it): the approach path ends at the grasp pose itself;
+    with it, the pre-grasp sits off the grasp by about half the extra opening, never lower."""
+    import dataclasses
+
+    query = _query(planner, start)
+    sel = {flag: jax.jit(Planner(planner.geom, planner.frame, *planner.params,
+                                 dataclasses.replace(planner.config, pregrasp=flag)).select)(planner.params, query)
+           for flag in (True, False)}
+    np.testing.assert_allclose(sel[False]["ends"][0], sel[False]["grasp_pos"], atol=1e-7)
+    offset = np.asarray(sel[True]["ends"][0] - sel[True]["grasp_pos"])
+    assert 1e-3 < np.linalg.norm(offset) < 0.03 and offset[2] >= 0.0, offset
+    np.testing.assert_array_equal(sel[True]["grasp_pos"], sel[False]["grasp_pos"])

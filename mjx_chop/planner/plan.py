@@ -69,6 +69,12 @@ class PlannerConfig:
     max_turn_rate: float | None = None
     min_phase_s: float = 0.2  # shortest approach/relocate (s)
     close_s: float = 0.2
+    # The approach ends at a pre-grasp clear of the object (below); False: at the grasp pose, where
+    # the lower stick touches the object — the approach then sweeps it through the object's side
+    # (5.7 mm in plan_00) — as before 2026-12-17. The relocation controller succeeded more without
+    # it: trained policy 10 of 50 held-out tasks (open loop 7) at 287bd49, with the older planner
+    # and no pre-grasp; 2 of 50 (open loop 2) with it (notes of issue 12).
+    pregrasp: bool = True
     release_s: float = 0.3
     open_extra: float = 0.08  # rad of opening beyond the object's width while approaching/releasing
     # s: the approach keeps the sticks' opening until late and opens them over open_s, done
@@ -373,7 +379,7 @@ class Planner:
         tips_open = self.kin.tips(jnp.zeros(3), identity, phi_open)
         centring = quat_to_mat(grasp_quat) @ (0.5 * (tips_touch[0] + tips_touch[1]) - 0.5 * (tips_open[0] + tips_open[1]))
         # never below the grasp: a low object's tips are near the table (capsules touched it by 0.4 mm)
-        pregrasp_pos = grasp_pos + centring.at[2].set(jnp.maximum(centring[2], 0.0))
+        pregrasp_pos = grasp_pos + centring.at[2].set(jnp.maximum(centring[2], 0.0)) if cfg.pregrasp else grasp_pos
         core_radius = 0.5 * jnp.linalg.norm(tips_touch[1] - tips_touch[0]) - self.geom.stick_radius
 
         if throw:
@@ -405,7 +411,8 @@ class Planner:
         # The approach also avoids the object's core (the relocate carries the object).
         approach_obstacles = Obstacles(query.obstacles.table_z,
                                        jnp.concatenate([query.obstacles.centres, query.object_pos[None]]),
-                                       jnp.concatenate([query.obstacles.radii, core_radius[None]]))
+                                       jnp.concatenate([query.obstacles.radii, core_radius[None]])) \
+            if cfg.pregrasp else query.obstacles
         q_starts = jnp.stack([query.stick_quat, grasp_quat])
         q_ends = jnp.stack([grasp_quat, relocate_quat])
 
