@@ -85,6 +85,13 @@ class RelocationConfig:
     episode_steps: int = 100  # the curriculum's first length (paper: 100 control steps)
     n_starts: int = 256  # start states in the bank the trainer resets to (redrawn by the job)
     start_at_zero: float = 0.25  # share of the starts at the beginning of a task
+    # Share of the other starts taken from simulated states (``with_simulated_states``: the
+    # open-loop plan played in physics from t = 0, every ``simulated_stride`` steps) instead of
+    # the plan's own state. The plan's state mid-task is not one the physics reaches: placed at
+    # the plan's opening or closing, the sticks left the hand within 0.1–0.3 s in 7 of 8 held-out
+    # tasks (notes of issue 12), while the evaluation plays every task from t = 0.
+    simulated_starts: float = 0.0
+    simulated_stride: int = 5  # control steps between the simulated states kept
     lookahead_frames: int = 6
     lookahead_stride: int = 5  # control steps (0.05 s)
     action_scale: float = 0.05  # rad of δq per unit action (as the grip maneuvers)
@@ -126,6 +133,10 @@ class RelocationConfig:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
         if not 0.0 <= self.start_at_zero <= 1.0:
             raise out_of_range("start_at_zero", self.start_at_zero, 0.0, 1.0)
+        if not 0.0 <= self.simulated_starts <= 1.0:
+            raise out_of_range("simulated_starts", self.simulated_starts, 0.0, 1.0)
+        if self.simulated_stride < 1:
+            raise ConfigError(f"simulated_stride={self.simulated_stride} must be ≥ 1 (control steps)")
         if not 0.0 < self.action_filter <= 1.0:
             raise ConfigError(f"action_filter={self.action_filter!r} is out of range; allowed: (0, 1] (1 = no filter)")
         if not self.arm_action_scale >= 0:
@@ -163,6 +174,9 @@ class Tasks:
     ``base_qpos`` (nq,) the settled grip at the planner's start; ``ctrl_base`` (nu,) its PD targets
     (pressed); ``contact_local`` (F, 3), ``contact_stick`` (F,), ``contact_mask`` (F,) as ``Grip``;
     ``start_task`` (S,), ``start_t`` (S,) the bank of starts; ``episode_len`` () steps.
+    Optional (``with_simulated_states``): ``sim_qpos`` (N, K, nq), ``sim_qvel`` (N, K, nv) the
+    physics state of each task's open-loop play at t = k·``simulated_stride``, and ``start_sim``
+    (S,) 1 where a start begins from it instead of the plan's state.
     """
 
     arm_q: jax.Array
@@ -192,6 +206,9 @@ class Tasks:
     start_task: jax.Array
     start_t: jax.Array
     episode_len: jax.Array
+    sim_qpos: jax.Array | None = None
+    sim_qvel: jax.Array | None = None
+    start_sim: jax.Array | None = None
 
     @property
     def n_tasks(self) -> int:
@@ -375,7 +392,13 @@ class RelocationEnv(HandTaskEnv):
             start = jax.random.randint(key, (), 0, tasks.start_task.shape[0])
         task = tasks.start_task[start]
         t = tasks.start_t[start]
-        return self._start(tasks, task, t, start, self.planned_qpos(tasks, task, t), self.planned_qvel(tasks, task, t), params)
+        qpos, qvel = self.planned_qpos(tasks, task, t), self.planned_qvel(tasks, task, t)
+        if tasks.sim_qpos is not None:  # a simulated start: t is a multiple of the stride (draw_starts)
+            k = jnp.clip(t // self.config.simulated_stride, 0, tasks.sim_qpos.shape[1] - 1)
+            use = tasks.start_sim[start] > 0
+            qpos = jnp.where(use, tasks.sim_qpos[task, k], qpos)
+            qvel = jnp.where(use, tasks.sim_qvel[task, k], qvel)
+        return self._start(tasks, task, t, start, qpos, qvel, params)
 
     def reset_to(self, tasks: Tasks, task: jax.Array, qpos: jax.Array, qvel: jax.Array,
                  params: PhysicsParams | None = None) -> State:
@@ -744,13 +767,38 @@ def body_rates(quat: np.ndarray, dt: float) -> np.ndarray:
 
 def draw_starts(env: RelocationEnv, tasks: Tasks, key: jax.Array) -> Tasks:
     """New S starts: uniform tasks; a share ``start_at_zero`` at t = 0, the rest uniform over
-    the plan's steps. Pure (jittable)."""
-    s = env.config.n_starts
-    k_task, k_t, k_zero = jax.random.split(key, 3)
+    the plan's steps; of those, where the bank holds simulated states, a share
+    ``simulated_starts`` from them (t rounded down to a kept state). Pure (jittable)."""
+    c = env.config
+    s = c.n_starts
+    k_task, k_t, k_zero, k_sim = jax.random.split(key, 4)
     task = jax.random.randint(k_task, (s,), 0, tasks.n_steps.shape[0])
     t = jnp.floor(jax.random.uniform(k_t, (s,)) * (tasks.n_steps[task] - 1)).astype(jnp.int32)
-    t = jnp.where(jax.random.uniform(k_zero, (s,)) < env.config.start_at_zero, 0, t)
-    return dataclasses.replace(tasks, start_task=task.astype(jnp.int32), start_t=t)
+    t = jnp.where(jax.random.uniform(k_zero, (s,)) < c.start_at_zero, 0, t)
+    out = dataclasses.replace(tasks, start_task=task.astype(jnp.int32), start_t=t)
+    if tasks.sim_qpos is None:
+        return out
+    sim = (jax.random.uniform(k_sim, (s,)) < c.simulated_starts) & (t > 0)
+    kept = jnp.minimum(t // c.simulated_stride, tasks.sim_qpos.shape[1] - 1) * c.simulated_stride
+    return dataclasses.replace(out, start_t=jnp.where(sim, kept, t).astype(jnp.int32), start_sim=sim.astype(jnp.float32))
+
+
+def with_simulated_states(env: RelocationEnv, tasks: Tasks, played: dict) -> Tasks:
+    """The bank with the states of its open-loop play (``play_tasks`` of this bank with no
+    policy: ``qpos`` (T, N, nq), ``qvel`` (T, N, nv), step j holding t = j + 1) kept every
+    ``simulated_stride`` steps from t = 0 (the plan's first state) up to the longest plan, and its
+    starts redrawn."""
+    stride = env.config.simulated_stride
+    n = tasks.n_tasks
+    t0 = jax.vmap(env.reset, in_axes=(None, None, 0))(jax.random.key(0), dataclasses.replace(
+        tasks, start_task=jnp.arange(n, dtype=jnp.int32), start_t=jnp.zeros(n, jnp.int32)), jnp.arange(n)).pipeline_state
+    last = int(np.max(np.asarray(tasks.n_steps)))
+    idx = np.arange(stride, min(last, played["qpos"].shape[0]) + 1, stride) - 1
+    qpos = jnp.concatenate([t0.qpos[:, None], jnp.swapaxes(jnp.asarray(played["qpos"])[idx], 0, 1)], axis=1)
+    qvel = jnp.concatenate([t0.qvel[:, None], jnp.swapaxes(jnp.asarray(played["qvel"])[idx], 0, 1)], axis=1)
+    bank = dataclasses.replace(tasks, sim_qpos=qpos.astype(jnp.float32), sim_qvel=qvel.astype(jnp.float32),
+                               start_sim=jnp.zeros(env.config.n_starts, jnp.float32))
+    return draw_starts(env, bank, jax.random.key(0))
 
 
 def with_episode_len(tasks: Tasks, steps: int) -> Tasks:
@@ -773,8 +821,8 @@ def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: Phy
     (the physics runs on after a lost grip: the evaluation looks where the object ends).
     ``policy``: obs (N, obs) → action (N, act), or None for the open-loop plan (zero action).
     ``initial``: (qpos (N, nq), qvel (N, nv)) to start from instead of each plan's first state.
-    Returns per step (steps, N): object centre (…, 3), speed, reward, done; qpos (steps, N, nq);
-    and ``final_qvel`` (N, nv)."""
+    Returns per step (steps, N): object centre (…, 3), speed, reward, done; qpos (steps, N, nq),
+    qvel (steps, N, nv); and ``final_qvel`` (N, nv)."""
     n = tasks.n_tasks
     bank = dataclasses.replace(tasks, start_task=jnp.arange(n, dtype=jnp.int32), start_t=jnp.zeros(n, jnp.int32),
                                episode_len=jnp.asarray(10 ** 6, jnp.int32))
@@ -788,10 +836,11 @@ def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: Phy
         action = jnp.zeros((n, env.action_size)) if policy is None else policy(s.obs)
         nxt = step(s, action, bank, params)
         pos, _, vel = jax.vmap(env.object_world)(nxt.pipeline_state)
-        return nxt, (pos, jnp.linalg.norm(vel, axis=-1), nxt.reward, nxt.done, nxt.pipeline_state.qpos)
+        return nxt, (pos, jnp.linalg.norm(vel, axis=-1), nxt.reward, nxt.done, nxt.pipeline_state.qpos,
+                     nxt.pipeline_state.qvel)
 
-    last, (pos, speed, reward, done, qpos) = jax.lax.scan(body, start, None, length=steps)
-    return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos,
+    last, (pos, speed, reward, done, qpos, qvel) = jax.lax.scan(body, start, None, length=steps)
+    return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos, "qvel": qvel,
             "final_qvel": last.pipeline_state.qvel}
 
 

@@ -30,7 +30,8 @@ from mjx_chop import distributed
 from mjx_chop.control.ppo import PPOConfig, cpu_budget, data_parallel, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
                                          check_settled_grip, search_close_direction, search_drive_direction, curriculum, draw_starts,
-                                         judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len)
+                                         judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len,
+                                         with_simulated_states)
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, settle_grip, stack_grips
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.ik import REACHED, GripIK
@@ -49,7 +50,8 @@ BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None}
-LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0}
+LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
+                     "simulated_starts": 0.0, "simulated_stride": 5}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
@@ -72,7 +74,11 @@ class RelocateRunConfig:
     # the policy also moves the arm's targets (0.01 rad per unit action, σ 0.2 → ~1 mm at the
     # tips): the open-loop plan leaves the lower tip 5–12 mm from its plan at the grasp, 8 mm of
     # it in the hand, which the fingers alone cannot move (notes of issue 12)
-    env: RelocationConfig = RelocationConfig(arm_action_scale=0.01)
+    # Three in four starts past t = 0 begin from the open-loop play's simulated state
+    # (``RelocationConfig.simulated_starts``): from the plan's own state 47 % of zero-action
+    # 100-step episodes of the training tasks ended early (lost grip or object), from the
+    # simulated state 33 % (notes of issue 12).
+    env: RelocationConfig = RelocationConfig(arm_action_scale=0.01, simulated_starts=0.75)
     plan_speed: float = 0.1  # m/s
     plan_turn_rate: float = 0.5  # rad/s
     plan_max_steps: int = 1200  # 12 s
@@ -448,6 +454,12 @@ def _program(env: RelocationEnv, ppo: PPOConfig, lay: distributed.Layout | None 
     return dp.trainer, dp, jax.jit(jax.vmap(env.reset, in_axes=(0, None, 0, None)))
 
 
+def simulated_bank(env: RelocationEnv, tasks: Tasks) -> Tasks:
+    """``tasks`` with the states of their open-loop play (``with_simulated_states``)."""
+    steps = int(np.max(np.asarray(tasks.n_steps)))
+    return with_simulated_states(env, tasks, _player(env, steps, None)(tasks, None, None))
+
+
 def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = None,
              distance: float | None = None) -> dict[str, Any]:
     """Success on every task of ``policy_apply(normalizer, params, obs)`` with ``state`` =
@@ -519,6 +531,12 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     key = jax.random.key(config.seed)
     train_tasks = make_tasks(env, s["grip"], s["train_plans"], jax.random.fold_in(key, 1))
     eval_tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(key, 2))
+    if env.config.simulated_starts > 0:  # every process plays the same bank (deterministic physics)
+        t = time.perf_counter()
+        train_tasks = simulated_bank(env, train_tasks)
+        if progress:
+            print(f"simulated start states: {train_tasks.sim_qpos.shape[1]} per training task "
+                  f"({time.perf_counter() - t:.0f} s)", flush=True)
     t = time.perf_counter()
     open_loop = evaluate(env, eval_tasks) if lay.is_coordinator else None
     open_loop_s = time.perf_counter() - t
