@@ -207,12 +207,13 @@ def test_refusals(env) -> None:
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s"):
         old.pop(k)
-    for k in ("integrator", "object_armature", "arm_action_scale"):
+    for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride"):
         old["env"].pop(k)
     legacy = RelocateRunConfig.from_dict(old)
     assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
             legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
+    assert (legacy.env.simulated_starts, legacy.env.simulated_stride) == (0.0, 5)
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
     # a removed option reads when it held its no-op value, and is refused otherwise
     removed = RelocateRunConfig().to_dict()
@@ -415,3 +416,43 @@ def test_reset_to_a_given_state_continues_the_physics(env, tasks) -> None:
     a, b = play_tasks(env, tasks, None, 6), play_tasks(env, tasks, None, 6, initial=initial)
     np.testing.assert_allclose(np.asarray(a["qpos"]), np.asarray(b["qpos"]), atol=1e-9)
     np.testing.assert_allclose(np.asarray(a["final_qvel"]), np.asarray(b["final_qvel"]), atol=1e-9)
+
+
+def test_simulated_starts_begin_where_the_open_loop_play_is(env) -> None:
+    """With ``simulated_starts`` the bank keeps the open-loop play's state every stride steps; a
+    start drawn from it resets to exactly that state at a multiple of the stride (never t = 0),
+    and one step from it with zero action lands where the play went next; the other starts keep
+    the plan's state."""
+    from mjx_chop.control.relocation import play_tasks, with_simulated_states
+
+    stride = 4
+    sim_env = RelocationEnv(dataclasses.replace(env.config, n_starts=64, simulated_starts=0.5, simulated_stride=stride,
+                                                start_at_zero=0.1))
+    grip = _grip(sim_env)
+    tasks = make_tasks(sim_env, grip, _plans(sim_env, grip), jax.random.key(0))
+    assert tasks.sim_qpos is None and draw_starts(sim_env, tasks, jax.random.key(1)).start_sim is None
+    played = play_tasks(sim_env, tasks, None, L)
+    bank = with_simulated_states(sim_env, tasks, played)
+    kept = L // stride
+    assert bank.sim_qpos.shape == (2, 1 + kept, sim_env.mj_model.nq) and bank.sim_qvel.shape == (2, 1 + kept, sim_env.mj_model.nv)
+    np.testing.assert_array_equal(np.asarray(bank.sim_qpos[:, 1:]),
+                                  np.swapaxes(np.asarray(played["qpos"])[stride - 1::stride][:kept], 0, 1).astype(np.float32))
+    np.testing.assert_allclose(np.asarray(bank.sim_qpos[1, 0]), np.asarray(sim_env.planned_qpos(tasks, 1, 0)), atol=1e-7)
+    bank = draw_starts(sim_env, bank, jax.random.key(3))
+    t, sim = np.asarray(bank.start_t), np.asarray(bank.start_sim) > 0
+    # a draw at t < stride rounds down to the kept t = 0 state, the plan's first state
+    assert np.all(t[sim] % stride == 0)
+    assert 0.25 < sim[(t > 0) | sim].mean() < 0.75  # 0.5 of the starts past t = 0 (binomial, ~58 draws)
+    reset, step = jax.jit(sim_env.reset), jax.jit(sim_env.step)
+    s_sim, s_plan = int(np.flatnonzero(sim & (t > 0))[0]), int(np.flatnonzero(~sim & (t > 0))[0])
+    start = reset(jax.random.key(0), bank, s_sim)
+    task, k = int(bank.start_task[s_sim]), int(t[s_sim]) // stride
+    np.testing.assert_array_equal(np.asarray(start.pipeline_state.qpos), np.asarray(bank.sim_qpos[task, k]))
+    nxt = step(start, jnp.zeros(sim_env.action_size), bank)
+    np.testing.assert_allclose(np.asarray(nxt.pipeline_state.qpos), np.asarray(played["qpos"])[int(t[s_sim]), task], atol=1e-5)
+    plan_start = reset(jax.random.key(0), bank, s_plan)
+    np.testing.assert_allclose(np.asarray(plan_start.pipeline_state.qpos),
+                               np.asarray(sim_env.planned_qpos(bank, int(bank.start_task[s_plan]), int(t[s_plan]))), atol=1e-7)
+    for bad in ({"simulated_starts": 1.5}, {"simulated_starts": -0.1}, {"simulated_stride": 0}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            dataclasses.replace(env.config, **bad).validate()
