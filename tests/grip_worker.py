@@ -19,7 +19,7 @@ def configs(batch: int = 1, max_evals: int = 1):
     from mjx_chop.grip.bo import BOConfig
     from mjx_chop.jobs.grip import make_run_config
 
-    return [make_run_config(style, "cpu", 0, ppo=TINY_PPO, tracking=TINY_TRACKING, bo=BOConfig(max_evals=max_evals, batch=batch),
+    return [make_run_config(style, "cpu", 0, ppo=TINY_PPO, tracking=TINY_TRACKING, bo=BOConfig(max_evals=max_evals, batch=batch, feasible_pool=16),
                             opening=OpeningSearch(iterations=1, population=4, elite=2))
             for style in ("standard", "1,1,1,1,2")]
 

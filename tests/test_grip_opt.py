@@ -55,6 +55,59 @@ def test_bo_proposals_stay_in_the_box_and_are_deterministic() -> None:
         BayesOpt(np.array([0.1]), np.array([0.1]))
 
 
+def test_bo_over_a_feasible_pool_proposes_only_pool_points_and_finds_the_best_of_them() -> None:
+    """A toy constrained problem: the feasible set is a disk, the objective's optimum lies
+    outside it. Every proposal (initial draws and GP picks, batches of 2) is a pool point, none
+    twice, and the best found is among the pool's best 3 %; an exhausted pool is refused."""
+    rng = np.random.default_rng(0)
+    lo, hi = np.zeros(2), np.ones(2)
+    cand = rng.uniform(0, 1, (800, 2))
+    pool = cand[np.linalg.norm(cand - 0.35, axis=1) < 0.25][:200]
+    target = np.array([0.9, 0.8])  # outside the disk: the constrained optimum is on its rim
+
+    def score(x):
+        return -np.sum((x - target) ** 2, axis=-1)
+
+    bo = BayesOpt(lo, hi, BOConfig(n_initial=3, max_evals=16), capacity=32)
+    xs, ys, k = np.zeros((0, 2)), np.zeros(0), 0
+    while len(ys) < 16:
+        x = bo.propose(jax.random.fold_in(jax.random.key(0), k), xs, ys, 1 if len(ys) < 3 else 2, pool=pool)
+        k += 1
+        xs, ys = np.r_[xs, x], np.r_[ys, score(x)]
+    in_pool = np.array([np.any(np.all(np.abs(pool - x) < 1e-12, axis=1)) for x in xs])
+    assert in_pool.all()
+    assert len(np.unique(xs, axis=0)) == len(xs)
+    assert ys.max() >= np.quantile(score(pool), 0.97), (ys.max(), score(pool).max())
+    with pytest.raises(ConfigError, match="unused points"):
+        bo.propose(jax.random.key(1), pool[:3], score(pool[:3]), 1, pool=pool[:3])
+
+
+def test_feasible_pool_reaches_every_contact_and_the_job_proposes_from_it(tmp_path, pipeline) -> None:
+    """The pool's layouts reach every touching contact when solved again alone; a grip run
+    proposes only pool layouts (the default x first) and records the pool."""
+    from mjx_chop.grip.ik import REACHED
+    from mjx_chop.grip.styles import parse_style
+
+    style = parse_style("standard")
+    pool, record = pipeline.ik.feasible_pool(style, 12, seed=0)
+    assert record["drawn"] == 13 and record["feasible"] == len(pool) >= 3 and record["default_reached"]
+    np.testing.assert_allclose(pool[0], pipeline.ik.default_x(style), atol=1e-6)
+    touching = np.asarray(style.contacts) > 0
+    sa = jax.tree.map(lambda a: a[None], pipeline.ik.style_arrays(style))
+    for x in pool[:3]:
+        res = pipeline.ik.solve_batch(jax.numpy.asarray(x[None], jax.numpy.float32), sa)
+        assert np.all(np.asarray(res.residual)[0, touching] < REACHED)
+    cfg = dataclasses.replace(_config(), bo=BOConfig(max_evals=3, feasible_pool=12))
+    history = run_grip(cfg, str(tmp_path / "pool"), pipeline=pipeline, log=lambda s: None, artifacts=False)
+    chosen = np.array([np.asarray(h["x"])[touching] for h in history])
+    assert all(np.any(np.all(np.abs(pool[:, touching] - x) < 1e-9, axis=1)) for x in chosen)
+    np.testing.assert_allclose(chosen[0], pool[0, touching])
+    assert all(h["ik_reached"] for h in history)
+    assert json.loads((tmp_path / "pool" / "feasible_pool.json").read_text())["feasible"] == len(pool)
+    with pytest.raises(ConfigError, match="feasible_pool"):
+        make_run_config("standard", bo=BOConfig(feasible_pool=-1))
+
+
 # ----------------------------------------------------------------------------- the job
 from mjx_chop.control.opening import OpeningSearch  # noqa: E402
 from conftest import TINY_PPO as TINY, TINY_TRACKING as TRACKING  # noqa: E402
@@ -67,7 +120,7 @@ def pipeline() -> GripPipeline:
 
 def _config(seed: int = 0):
     # the job's own path (physical hand opening per candidate), with a short search
-    return make_run_config("standard", "cpu", seed, ppo=TINY, tracking=TRACKING, bo=BOConfig(max_evals=3),
+    return make_run_config("standard", "cpu", seed, ppo=TINY, tracking=TRACKING, bo=BOConfig(max_evals=3, feasible_pool=0),
                            opening=OpeningSearch(iterations=2, population=6, elite=2))
 
 

@@ -11,6 +11,11 @@ Acquisition: UCB μ + √β_t σ with β_t = ``beta_scale`` · 2 log(d t² π² 
 projected gradient ascent. A batch of q proposals uses GP-BUCB (Desautels et al. 2014): each
 pick is added as a "hallucinated" observation at its posterior mean, which shrinks σ around it
 but leaves μ unchanged, and the next is picked from the updated posterior.
+
+Feasible candidates (``BayesOpt.propose(..., pool=...)``): where only part of the box is worth
+evaluating (a grip whose IK does not reach its contacts measures nothing), the acquisition is
+maximized over a finite pool of points known to be feasible instead of the box — the initial
+draws come from the pool too, and no pool point is proposed twice.
 """
 from __future__ import annotations
 
@@ -37,11 +42,17 @@ class BOConfig:
     refine_steps: int = 50
     fit_restarts: int = 4
     fit_steps: int = 150
+    # IK-checked draws around the style's default x; the BO proposes only those whose IK reaches
+    # every contact (``GripIK.feasible_pool``). 0: the whole box (then 4 of 10 standard-style
+    # evaluations missed their contacts by 12–48 mm; issue 13).
+    feasible_pool: int = 256
 
     def validate(self) -> None:
         if self.max_evals < 1 or self.batch < 1 or self.n_initial < 1:
             raise ConfigError(f"max_evals={self.max_evals}, batch={self.batch}, n_initial={self.n_initial} "
                               "must all be ≥ 1")
+        if self.feasible_pool < 0:
+            raise ConfigError(f"feasible_pool={self.feasible_pool} must be ≥ 0 (IK-checked draws; 0: the whole box)")
 
 
 @jax.tree_util.register_dataclass
@@ -170,6 +181,35 @@ def propose_unit(key: jax.Array, x: jax.Array, y: jax.Array, weight: jax.Array, 
     return picks
 
 
+@functools.partial(jax.jit, static_argnames=("q", "cfg"))
+def propose_pool_unit(key: jax.Array, x: jax.Array, y: jax.Array, weight: jax.Array, pool: jax.Array,
+                      available: jax.Array, q: int, cfg: BOConfig) -> jax.Array:
+    """q GP-BUCB picks among ``pool`` (M, d) unit-cube points where ``available`` (M,) is 1
+    (observations as ``propose_unit``). Returns their indices (q,) into the pool; a pick is not
+    available to the next."""
+    d = x.shape[1]
+    n_obs = jnp.sum(weight)
+    mu_y = jnp.sum(y * weight) / n_obs
+    sd_y = jnp.sqrt(jnp.sum(((y - mu_y) * weight) ** 2) / n_obs)
+    ys = (y - mu_y) / jnp.maximum(sd_y, 1e-9) * weight
+    p = fit_gp(key, x, ys, weight, cfg.fit_restarts, cfg.fit_steps)
+    b = beta(n_obs + 1, d, cfg)
+
+    def pick(carry, _):
+        xa, ya, wa, na, avail = carry
+        m, s = posterior(p, xa, ya, wa, pool, na)
+        i = jnp.argmax(jnp.where(avail > 0, m + jnp.sqrt(b) * s, -jnp.inf))
+        slot = jnp.argmin(wa)
+        xa, ya, wa, na = xa.at[slot].set(pool[i]), ya.at[slot].set(m[i]), wa.at[slot].set(1.0), na.at[slot].set(0.0)
+        return (xa, ya, wa, na, avail.at[i].set(0.0)), i
+
+    xa = jnp.concatenate([x, jnp.zeros((q, d))])
+    ya = jnp.concatenate([ys, jnp.zeros(q)])
+    wa = jnp.concatenate([weight, jnp.zeros(q)])
+    _, picks = jax.lax.scan(pick, (xa, ya, wa, wa, available), None, length=q)
+    return picks
+
+
 class BayesOpt:
     """Host-side GP-UCB over a box [lower, upper]^d (maximization). Observations are padded to
     ``capacity`` rows so every proposal reuses one compiled program."""
@@ -187,17 +227,47 @@ class BayesOpt:
     def from_unit(self, u: np.ndarray) -> np.ndarray:
         return self.lower + np.clip(np.asarray(u, float), 0.0, 1.0) * (self.upper - self.lower)
 
-    def propose(self, key: jax.Array, xs: np.ndarray, ys: np.ndarray, q: int) -> np.ndarray:
-        """q points to evaluate next given the history (xs (n, d) box coordinates, ys (n,))."""
+    def propose(self, key: jax.Array, xs: np.ndarray, ys: np.ndarray, q: int, pool: np.ndarray | None = None
+                ) -> np.ndarray:
+        """q points to evaluate next given the history (xs (n, d) box coordinates, ys (n,)).
+        ``pool`` (M, d) box coordinates: choose among these feasible points only (never one
+        already in the history, never one twice); M ≥ n + q."""
         n, d = len(ys), len(self.lower)
         if n + q > self.capacity:
             raise ConfigError(f"BO history of {n} + {q} exceeds its capacity {self.capacity}")
+        if pool is not None:
+            return self._propose_from_pool(key, xs, ys, q, np.asarray(pool, float))
         if n < self.cfg.n_initial or n == 0:
             return self.from_unit(np.asarray(jax.random.uniform(key, (q, d))))
-        x = np.zeros((self.capacity - q, d))
-        y = np.zeros(self.capacity - q)
-        w = np.zeros(self.capacity - q)
-        x[:n], y[:n], w[:n] = self.to_unit(xs), ys, 1.0
-        u = propose_unit(key, jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32),
-                         jnp.asarray(w, jnp.float32), q, self.cfg)
+        x, y, w = self._padded(xs, ys, q)
+        u = propose_unit(key, x, y, w, q, self.cfg)
         return self.from_unit(np.asarray(u))
+
+    def _padded(self, xs: np.ndarray, ys: np.ndarray, q: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+        n, d = len(ys), len(self.lower)
+        x, y, w = np.zeros((self.capacity - q, d)), np.zeros(self.capacity - q), np.zeros(self.capacity - q)
+        x[:n], y[:n], w[:n] = self.to_unit(xs), ys, 1.0
+        return jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), jnp.asarray(w, jnp.float32)
+
+    def _propose_from_pool(self, key: jax.Array, xs: np.ndarray, ys: np.ndarray, q: int, pool: np.ndarray) -> np.ndarray:
+        n = len(ys)
+        if pool.ndim != 2 or pool.shape[1] != len(self.lower):
+            raise ConfigError(f"pool has shape {pool.shape}; expected (M, {len(self.lower)})")
+        used = np.zeros(len(pool), bool)
+        if n:  # pool points already evaluated (the history holds them exactly)
+            used = np.any(np.all(np.abs(pool[:, None] - np.asarray(xs, float)[None]) < 1e-9, axis=-1), axis=1)
+        if np.sum(~used) < q:
+            raise ConfigError(f"the feasible pool has {int(np.sum(~used))} unused points for {q} proposals; "
+                              "draw a larger pool")
+        if n < self.cfg.n_initial or n == 0:
+            free = np.flatnonzero(~used)
+            picks = np.asarray(jax.random.choice(key, len(free), (q,), replace=False))
+            return pool[free[picks]]
+        # a fixed pool size per BO keeps one compile: pad with unavailable copies to a power of 2
+        size = int(2 ** np.ceil(np.log2(len(pool))))
+        padded = np.concatenate([pool, np.repeat(pool[:1], size - len(pool), 0)])
+        avail = np.concatenate([~used, np.zeros(size - len(pool), bool)]).astype(np.float32)
+        x, y, w = self._padded(xs, ys, q)
+        idx = propose_pool_unit(key, x, y, w, jnp.asarray(self.to_unit(padded), jnp.float32), jnp.asarray(avail), q,
+                                self.cfg)
+        return pool[np.asarray(idx)]

@@ -48,6 +48,10 @@ RESIDUAL_WEIGHT = 1e6  # per m²: 1 mm of residual costs 1
 REG_WEIGHT = 1e-4  # pull towards the T-pose, per rad²
 SIDE_WEIGHT = 0.05  # prior keeping each contact on its finger's preferred side of the stick
 REACHED = 0.001  # m: a contact whose residual is below this counts as reached
+# m: the feasible pool's normal spreads around the default x (``GripIK.feasible_pool``); share of
+# draws reaching every contact on the standard hand, 5 named styles: 0.5–1.0 at 5 mm, 0.1–0.7 at
+# 2 cm, 0.1–0.6 at 4 cm, 0 uniform over the box (notes of issue 13)
+POOL_SPREADS = (0.005, 0.01, 0.02, 0.04)
 
 
 # Side of its stick each finger touches (palm frame, projected ⟂ to the stick): thumb from the
@@ -281,6 +285,34 @@ class GripIK:
         """``loss`` as one jitted call: L-BFGS, its line search and vmap trace the objective many
         times, and a jitted callee is traced once per signature (the batched IK traced in 20 s, now 6)."""
         return jax.jit(self.loss)
+
+    def feasible_pool(self, style: Style, draws: int, seed: int = 0, spreads: tuple[float, ...] = POOL_SPREADS,
+                      chunk: int = 32) -> tuple[np.ndarray, dict]:
+        """Candidate layouts x (M, N) m whose IK reaches every touching contact with margin
+        (residual < ``REACHED``/2: a re-solve in another batch still reaches), from the default x
+        and ``draws`` normal draws around it, in equal parts at each of ``spreads`` (m), clipped to
+        the box. Uniform draws over the box reached none (5 named styles × 32, standard hand; notes
+        of issue 13). Returns the pool (default x first when it reaches) and a record (drawn,
+        feasible, share, seconds)."""
+        import time
+
+        t = time.perf_counter()
+        rng = np.random.default_rng(seed)
+        default = self.default_x(style)
+        per = -(-draws // len(spreads))
+        xs = np.concatenate([default[None]] + [default + rng.normal(0.0, sd, (per, len(default))) for sd in spreads])
+        xs = np.clip(xs[:draws + 1], *self.x_range).astype(np.float32)
+        sa = self.style_arrays(style)
+        touching = np.asarray(style.contacts) > 0
+        ok = np.zeros(len(xs), bool)
+        for i in range(0, len(xs), chunk):  # fixed chunks: one compile for any number of draws
+            part = np.concatenate([xs[i:i + chunk], np.repeat(xs[:1], max(0, i + chunk - len(xs)), 0)])
+            res = self.solve_batch(jnp.asarray(part), jax.tree.map(lambda a: jnp.stack([a] * chunk), sa))
+            reached = np.all(np.asarray(res.residual)[:, touching] < 0.5 * REACHED, axis=1)
+            ok[i:i + chunk] = reached[:len(xs[i:i + chunk])]
+        record = {"drawn": int(len(xs)), "feasible": int(ok.sum()), "share": float(ok.mean()),
+                  "default_reached": bool(ok[0]), "spreads_m": list(spreads), "seconds": time.perf_counter() - t}
+        return xs[ok].astype(np.float64), record
 
     @functools.cached_property
     def solve_batch(self):

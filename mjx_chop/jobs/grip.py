@@ -207,6 +207,18 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
                   capacity=max(16, config.bo.max_evals + config.bo.batch))
     x_default = pipe.ik.default_x(style)
     total = config.bo.max_evals
+    pool = None
+    if config.bo.feasible_pool:
+        pool_x, pool_record = pipe.ik.feasible_pool(style, config.bo.feasible_pool, config.seed)
+        if len(pool_x) < total:
+            raise ConfigError(f"only {len(pool_x)} of {pool_record['drawn']} IK-checked layouts of style "
+                              f"({config.style}) reach every contact, fewer than the {total} evaluations; "
+                              "ask for a larger bo.feasible_pool or fewer evaluations")
+        pool = pool_x[:, touching]
+        if writer:
+            write_json(pool_record | {"pool_x_m": np.round(pool_x, 5).tolist()}, os.path.join(out_dir, "feasible_pool.json"))
+        log(f"feasible pool: {pool_record['feasible']} of {pool_record['drawn']} IK-checked layouts reach every "
+            f"contact ({pool_record['seconds']:.0f} s)")
     t_start = time.perf_counter()
     done_at_start = len(history)
     while len(history) < total and (stop_after is None or len(history) < stop_after):
@@ -214,11 +226,16 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
         q = config.bo.batch
         xs_hist = np.array([[h["x"][i] for i in touching] for h in history]).reshape(-1, len(touching))
         ys_hist = np.array([h["score"] for h in history])
-        if k0 == 0:  # the first candidate is the T-pose projection (SPEC §4), the rest random
-            rest = bo.propose(jax.random.fold_in(jax.random.key(config.seed), 10_000), xs_hist, ys_hist, q)
+        key = jax.random.fold_in(jax.random.key(config.seed), 10_000 + k0)
+        if k0 == 0 and pool is not None:  # the T-pose projection when its IK reaches (the pool's first), the rest drawn
+            default_first = bool(pool_record["default_reached"])
+            rest = bo.propose(key, xs_hist, ys_hist, q, pool=pool[1:] if default_first else pool)
+            proposals = np.concatenate([pool[:1], rest[:q - 1]]) if default_first else rest
+        elif k0 == 0:  # the first candidate is the T-pose projection (SPEC §4), the rest random
+            rest = bo.propose(key, xs_hist, ys_hist, q)
             proposals = np.concatenate([x_default[touching][None], rest[1:]], axis=0)
         else:
-            proposals = bo.propose(jax.random.fold_in(jax.random.key(config.seed), 10_000 + k0), xs_hist, ys_hist, q)
+            proposals = bo.propose(key, xs_hist, ys_hist, q, pool=pool)
         xs = np.tile(x_default, (q, 1))
         xs[:, touching] = proposals
         t0 = time.perf_counter()
