@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-extended models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep clean
+.PHONY: install demo test test-extended models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-feasible bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -67,6 +67,9 @@ bench-train: $(STAMP)
 bench-ik: $(STAMP)
 	$(BIN)/mjx-chop bench-ik
 
+bench-feasible: $(STAMP)
+	$(BIN)/mjx-chop bench-feasible
+
 bench-robustness: $(STAMP)
 	$(BIN)/mjx-chop bench-robustness
 
@@ -89,7 +92,7 @@ tracking-learns: $(STAMP)
 bench-sim: $(STAMP)
 	$(BIN)/mjx-chop bench-sim
 
-bench: bench-sim bench-ik bench-train bench-robustness bench-plan
+bench: bench-sim bench-ik bench-feasible bench-train bench-robustness bench-plan
 
 clean:
 	rm -rf $(VENV) .pytest_cache

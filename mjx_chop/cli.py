@@ -249,6 +249,14 @@ def cmd_bench_ik(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_feasible(args: argparse.Namespace) -> int:
+    from mjx_chop.bench import feasible as bench_feasible
+
+    hands = tuple(h.strip() for h in args.hands.split(",") if h.strip())
+    bench_feasible.run(hands, evals=args.evals, pool_draws=args.pool, out=args.out)
+    return 0
+
+
 def _grip_config(args: argparse.Namespace, style: str):
     import dataclasses
 
@@ -542,6 +550,11 @@ def build_parser() -> argparse.ArgumentParser:
     _simple(sub, "bench-ik", "IK for all styles × candidates in one call vs one at a time", cmd_bench_ik, hand,
             (("--candidates",), {"type": int, "default": 16, "help": "random contact candidates per style"}),
             (("--out",), {"default": os.path.join(RESULTS_DIR, "bench_ik.json"), "help": "JSON file"}))
+    _simple(sub, "bench-feasible", "share of grip-BO evaluations whose IK reaches every contact, feasible pool vs box",
+            cmd_bench_feasible, (("--hands",), {"default": "standard,long,large", "help": "comma-separated hands"}),
+            (("--evals",), {"type": int, "default": 10, "help": "BO evaluations per style"}),
+            (("--pool",), {"type": int, "default": 256, "help": "IK-checked draws in the feasible pool"}),
+            (("--out",), {"default": os.path.join(RESULTS_DIR, "bench_feasible.json"), "help": "JSON file"}))
     _simple(sub, "render", "render the grip keyframe to a PNG", cmd_render,
             (("--morphology",), {"default": "standard", "help": "hand morphology"}),
             (("--out",), {"default": os.path.join(RESULTS_DIR, "grip_standard.png"), "help": "PNG file"}))
