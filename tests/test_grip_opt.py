@@ -84,7 +84,7 @@ def test_bo_over_a_feasible_pool_proposes_only_pool_points_and_finds_the_best_of
 
 def test_feasible_pool_reaches_every_contact_and_the_job_proposes_from_it(tmp_path, pipeline) -> None:
     """The pool's layouts reach every touching contact when solved again alone; a grip run
-    proposes only pool layouts (the default x first) and records the pool."""
+    proposes only pool layouts (the default x first) and records the pool (residuals below POOL_MARGIN · REACHED)."""
     from mjx_chop.grip.ik import REACHED
     from mjx_chop.grip.styles import parse_style
 

@@ -64,13 +64,21 @@ def run(hands: tuple[str, ...] = ("standard", "long", "large"), styles: tuple[st
         for name in styles:
             style = parse_style(name, len(ik.fingers))
             t = time.perf_counter()
-            with_pool = replay_bo(ik, style, evals, pool_draws, seed)
             box = replay_bo(ik, style, evals, 0, seed)
+            try:
+                with_pool = replay_bo(ik, style, evals, pool_draws, seed)
+            except ConfigError as exc:  # the job refuses such a style the same way
+                with_pool = {"reached": [], "refused": str(exc), "pool": {}}
             rows[name] = {"pool": with_pool, "box": box, "seconds": time.perf_counter() - t}
-            log(f"{hand} ({name}): reached with the pool {sum(with_pool['reached'])}/{evals}, over the box "
-                f"{sum(box['reached'])}/{evals}; pool {with_pool['pool']['feasible']} of {with_pool['pool']['drawn']} feasible")
-        share = {mode: float(np.mean([r for row in rows.values() for r in row[mode]["reached"]])) for mode in ("pool", "box")}
-        result["hands"][hand] = {"styles": rows, "reached_share_pool": share["pool"], "reached_share_box": share["box"]}
+            log(f"{hand} ({name}): reached with the pool {sum(with_pool['reached'])}/{len(with_pool['reached'])}, "
+                f"over the box {sum(box['reached'])}/{evals}; "
+                + (f"pool {with_pool['pool']['feasible']} of {with_pool['pool']['drawn']} feasible" if with_pool["pool"]
+                   else with_pool["refused"]))
+        share = {mode: float(np.mean([r for row in rows.values() for r in row[mode]["reached"]] or [np.nan]))
+                 for mode in ("pool", "box")}
+        refused = [name for name, row in rows.items() if "refused" in row["pool"]]
+        result["hands"][hand] = {"styles": rows, "reached_share_pool": share["pool"], "reached_share_box": share["box"],
+                                 "styles_refused": refused}
         log(f"{hand}: {share['pool']:.0%} of evaluations reach every contact with the pool, {share['box']:.0%} over the box")
     result["provenance"] = provenance(config={"hands": list(hands), "styles": list(styles), "evals": evals,
                                               "pool_draws": pool_draws, "seed": seed})

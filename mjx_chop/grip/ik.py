@@ -52,6 +52,7 @@ REACHED = 0.001  # m: a contact whose residual is below this counts as reached
 # draws reaching every contact on the standard hand, 5 named styles: 0.5–1.0 at 5 mm, 0.1–0.7 at
 # 2 cm, 0.1–0.6 at 4 cm, 0 uniform over the box (notes of issue 13)
 POOL_SPREADS = (0.005, 0.01, 0.02, 0.04)
+POOL_MARGIN = 0.9  # a pool layout's residuals stay below this share of REACHED
 
 
 # Side of its stick each finger touches (palm frame, projected ⟂ to the stick): thumb from the
@@ -289,7 +290,8 @@ class GripIK:
     def feasible_pool(self, style: Style, draws: int, seed: int = 0, spreads: tuple[float, ...] = POOL_SPREADS,
                       chunk: int = 32) -> tuple[np.ndarray, dict]:
         """Candidate layouts x (M, N) m whose IK reaches every touching contact with margin
-        (residual < ``REACHED``/2: a re-solve in another batch still reaches), from the default x
+        (residual < ``POOL_MARGIN``·``REACHED``: a re-solve in another batch still reaches; reached
+        contacts sit at 0.1–0.65 mm on the standard hand's default x), from the default x
         and ``draws`` normal draws around it, in equal parts at each of ``spreads`` (m), clipped to
         the box. Uniform draws over the box reached none (5 named styles × 32, standard hand; notes
         of issue 13). Returns the pool (default x first when it reaches) and a record (drawn,
@@ -308,7 +310,7 @@ class GripIK:
         for i in range(0, len(xs), chunk):  # fixed chunks: one compile for any number of draws
             part = np.concatenate([xs[i:i + chunk], np.repeat(xs[:1], max(0, i + chunk - len(xs)), 0)])
             res = self.solve_batch(jnp.asarray(part), jax.tree.map(lambda a: jnp.stack([a] * chunk), sa))
-            reached = np.all(np.asarray(res.residual)[:, touching] < 0.5 * REACHED, axis=1)
+            reached = np.all(np.asarray(res.residual)[:, touching] < POOL_MARGIN * REACHED, axis=1)
             ok[i:i + chunk] = reached[:len(xs[i:i + chunk])]
         record = {"drawn": int(len(xs)), "feasible": int(ok.sum()), "share": float(ok.mean()),
                   "default_reached": bool(ok[0]), "spreads_m": list(spreads), "seconds": time.perf_counter() - t}

@@ -50,6 +50,33 @@ def pose_record(ik: GripIK, style: Style, x: np.ndarray, result: IKResult, index
     }
 
 
+def hand_stick_penetration(m: mujoco.MjModel, qpos: np.ndarray, distmax: float = 0.01) -> dict:
+    """Signed distances (native MuJoCo, ``mj_geomDistance``) at ``qpos`` over every contact pair
+    of ``m`` between a hand geom (the palm's subtree) and a stick. Returns the deepest
+    penetration ``max_segment_penetration_m`` (m, 0 when nothing penetrates), the geom that makes
+    it, and how many pairs were measured."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    palm = m.body("palm").id
+    in_hand = np.zeros(m.nbody, bool)
+    for b in range(m.nbody):  # parents come before their children
+        in_hand[b] = b == palm or (b > 0 and in_hand[m.body_parentid[b]])
+    sticks = {m.geom(f"{s}_capsule").id for s in STICK_NAMES}
+    fromto = np.zeros(6)
+    worst, worst_geom, n = np.inf, "", 0
+    for g1, g2 in zip(m.pair_geom1, m.pair_geom2):
+        hand_geom = g2 if g1 in sticks else g1
+        if not ({int(g1), int(g2)} & sticks) or not in_hand[m.geom_bodyid[hand_geom]]:
+            continue
+        dist = mujoco.mj_geomDistance(m, d, int(g1), int(g2), distmax, fromto)
+        n += 1
+        if dist < worst:
+            worst, worst_geom = dist, m.geom(int(hand_geom)).name
+    return {"max_segment_penetration_m": float(max(0.0, -worst)) if n else 0.0, "deepest_geom": worst_geom,
+            "pairs_measured": n}
+
+
 def render_pose(m: mujoco.MjModel, qpos: np.ndarray, width: int = 360, height: int = 360,
                 label: str | None = None) -> np.ndarray:
     """Two close views of the hand holding the sticks side by side, (h, 2w, 3) uint8."""
@@ -174,7 +201,7 @@ def check_styles(ik, spec_red, m_red, m_full, styles, hold: float, search: int, 
     x = np.stack([ik.default_x(s) for s in styles])
     result = solve_styles(ik, styles, x)
     images, records = [], []
-    log(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'min free clear mm':>17} "
+    log(f"{'style':<11} {'name':<16} {'max resid mm':>12} {'max pen mm':>10} {'hand pen mm':>11} {'min free clear mm':>17} "
         f"{'drift mm s1 s2':>16}  hold search (styles whose sticks drift > {1000 * HOLD_BOUND:.0f} mm at default x)")
     n_held = 0
     for i, s in enumerate(styles):
@@ -191,10 +218,11 @@ def check_styles(ik, spec_red, m_red, m_full, styles, hold: float, search: int, 
                            f"{d2:.1f} mm, residual {1000 * found['residual_m']:.2f} mm" if found["held"]
                            else f"none of {found['tried']} reached candidates held")
         n_held += rec["hold_check"]["held"] or rec.get("hold_search", {}).get("held", False)
+        rec |= hand_stick_penetration(m_full, scene_qpos(m_full, ik, q))
         records.append(rec)
         free = [c for f, c in rec["clearance_m"].items() if f not in rec["x_m"]]
         log(f"{str(s):<11} {s.name or '-':<16} {1000 * max(rec['residual_m'].values()):>12.2f} "
-            f"{1000 * max(rec['penetration_m'].values()):>10.2f} "
+            f"{1000 * max(rec['penetration_m'].values()):>10.2f} {1000 * rec['max_segment_penetration_m']:>11.2f} "
             f"{(1000 * min(free)) if free else float('nan'):>17.1f} {1000 * drift[0]:>7.1f} {1000 * drift[1]:>7.1f}"
             f"  {search_text}")
         images.append(render_pose(m_full, scene_qpos(m_full, ik, q), 240, 240, label=f"{s} {s.name}"))
