@@ -172,3 +172,31 @@ def test_ik_poses_hold_the_sticks(ik, all_styles) -> None:
             else:
                 unrescued[str(s)] = (found["drift_m"], found["tried"])
     assert len(unrescued) <= 1, unrescued
+
+
+def test_hand_stick_penetration_is_what_mujoco_collides(ik, all_styles) -> None:
+    """``hand_stick_penetration`` on the full scene (every phalanx and the web collide with the
+    sticks) equals the deepest hand–stick contact MuJoCo's own collision finds at that pose; the
+    fingertip-only IK leaves a proximal thumb inside a stick for some styles (issue 13)."""
+    from mjx_chop.grip.pose import hand_stick_penetration, pose_record, scene_qpos
+    from mjx_chop.scene import SceneConfig
+    from mjx_chop.scene.builder import STICK_NAMES
+
+    m, _ = build(SceneConfig())
+    styles, result = all_styles
+    sticks = {m.geom(f"{s}_capsule").id for s in STICK_NAMES}
+    depths = []
+    for i in (0, 5):  # (1,0,0,1,2) and (1,1,0,0,2)
+        rec = pose_record(ik, styles[i], ik.default_x(styles[i]), result, i)
+        qpos = scene_qpos(m, ik, [rec["q_rad"][j] for j in ik.kin.joint_names])
+        pen = hand_stick_penetration(m, qpos)
+        d = mujoco.MjData(m)
+        d.qpos[:] = qpos
+        mujoco.mj_forward(m, d)
+        hand = [c.dist for c in d.contact[:d.ncon] if (c.geom1 in sticks) != (c.geom2 in sticks)
+                and "stick" not in m.geom(int(c.geom1 if c.geom2 in sticks else c.geom2)).name
+                and m.geom(int(c.geom1 if c.geom2 in sticks else c.geom2)).name not in ("table",)]
+        assert pen["pairs_measured"] > 0
+        assert pen["max_segment_penetration_m"] == pytest.approx(max(0.0, -min(hand)), abs=1e-6)
+        depths.append(pen["max_segment_penetration_m"])
+    assert max(depths) > 0.005, depths
