@@ -45,8 +45,9 @@ PROCESSES ?= 1
 grip: $(STAMP)
 	$(BIN)/mjx-chop grip $(STYLE) --budget $(BUDGET) --seed $(SEED)
 
+GRIP_SEEDS ?= 0,1,2
 grip-all: $(STAMP)
-	$(BIN)/mjx-chop --processes $(PROCESSES) grip-all --budget $(BUDGET) --seed $(SEED)
+	$(BIN)/mjx-chop --processes $(PROCESSES) grip-all --budget $(BUDGET) --seeds $(GRIP_SEEDS) $(if $(STYLES),--styles '$(STYLES)') $(if $(EVALS),--evals $(EVALS)) $(if $(EPOCHS),--epochs $(EPOCHS))
 
 PLAN_ARGS ?= --sequence 3 --gif
 plan: $(STAMP)

@@ -257,7 +257,7 @@ def cmd_bench_feasible(args: argparse.Namespace) -> int:
     return 0
 
 
-def _grip_config(args: argparse.Namespace, style: str):
+def _grip_config(args: argparse.Namespace, style: str, seed: int | None = None):
     import dataclasses
 
     from mjx_chop.control.ppo import budget
@@ -273,7 +273,8 @@ def _grip_config(args: argparse.Namespace, style: str):
     ppo = budget(args.budget)
     if args.epochs is not None:
         ppo = dataclasses.replace(ppo, num_epochs=args.epochs)
-    return make_run_config(style, args.budget, args.seed, bo=bo, ppo=ppo, tracking=TrackingConfig(impl=args.impl),
+    return make_run_config(style, args.budget, args.seed if seed is None else seed, bo=bo, ppo=ppo,
+                           tracking=TrackingConfig(impl=args.impl),
                            hand_reference=args.hand_reference)
 
 
@@ -300,12 +301,23 @@ def cmd_grip_all(args: argparse.Namespace) -> int:
     from mjx_chop.jobs.grip import run_grip_all
     from mjx_chop.grip.styles import enumerate_styles, parse_style
 
+    from mjx_chop.bench.feasible import NAMED_STYLES
+
     mjx_chop.enable_compilation_cache()
-    styles = [parse_style(s) for s in args.styles.split(";")] if args.styles else enumerate_styles(5)
-    configs = [_grip_config(args, ",".join(map(str, st.contacts))) for st in styles]
-    rows = run_grip_all(configs, args.out, overwrite=args.overwrite)
+    if args.styles == "all":
+        styles = enumerate_styles(5)
+    else:
+        styles = [parse_style(s) for s in (args.styles.split(";") if args.styles else NAMED_STYLES)]
+    seeds = [_int_seed(t.strip()) for t in args.seeds.split(",") if t.strip()]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {args.seeds!r}: give distinct integer seeds, e.g. 0,1,2")
+    t = time.perf_counter()
+    configs = [_grip_config(args, ",".join(map(str, st.contacts)), seed) for st in styles for seed in seeds]
+    rows = run_grip_all(configs, args.out, overwrite=args.overwrite, results_dir=args.results)
     for s, score, norm in rows:
-        print(f"{s:>10}  best score {score:.5f}  normalized {norm:.3f}")
+        print(f"{s:>10}  best score (mean of {len(seeds)} seeds) {score:.5f}  normalized {norm:.3f}")
+    print(f"{len(configs)} runs ({len(styles)} styles × {len(seeds)} seeds) in {time.perf_counter() - t:.0f} s; "
+          f"comparison in {args.results}/")
     return 0
 
 
@@ -571,9 +583,14 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "grip":
             s.add_argument("style", nargs="?", default="standard", help="'1,1,1,2,0', '11120' or a name")
         else:
-            s.add_argument("--styles", default=None, help="';'-separated styles (default: all 17)")
+            s.add_argument("--styles", default=None,
+                           help="';'-separated styles, or 'all' for the 17 (default: the paper's five named styles)")
+            s.add_argument("--seeds", default="0,1,2", help="comma-separated integer seeds (default 0,1,2)")
+            s.add_argument("--results", default=os.path.join(RESULTS_DIR, "grip"),
+                           help="folder of comparison.{png,csv,json}")
         s.add_argument("--budget", default="cpu", help="cpu (minutes here) or paper (SPEC §5, for a GPU)")
-        s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
+        if name == "grip":
+            s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
         s.add_argument("--evals", type=int, default=None, help="BO evaluations (default 10)")
         s.add_argument("--batch", type=int, default=1, help="candidates trained together per BO round")
         s.add_argument("--epochs", type=int, default=None, help="override the budget's PPO epochs")

@@ -171,9 +171,10 @@ def test_grip_all_styles_and_bo_candidates_split_over_two_processes(tmp_path) ->
     cfgs = configs()
     for cfg in cfgs:
         assert cfg.style in table
+    assert (styles / "comparison.json").exists()
+
     def histories():
-        return {p.name: json.loads((p / "checkpoint.json").read_text())["history"]
-                for p in styles.iterdir() if (p / "checkpoint.json").exists()}
+        return {str(p.parent): json.loads(p.read_text())["history"] for p in styles.rglob("checkpoint.json")}
     before = histories()
     assert len(before) == 2 and all(len(h) == 1 for h in before.values())
     rows = run_grip_all(cfgs, str(styles), log=lambda s: None)

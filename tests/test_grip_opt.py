@@ -174,3 +174,24 @@ def test_run_config_refusals() -> None:
         make_run_config("standard", bo=dataclasses.replace(BOConfig(), max_evals=0))
     with pytest.raises(ConfigError, match="hand_reference"):
         make_run_config("standard", hand_reference="dreamed")
+
+
+def test_style_comparison_reports_every_seed_and_ranks_by_the_mean(tmp_path) -> None:
+    """``compare_styles``: per style the best score of each seed, their mean and spread, the share
+    of evaluations that reached their contacts; ranked by the mean (not by one lucky seed)."""
+    from mjx_chop.jobs.grip import compare_styles
+
+    def history(scores, reached):
+        return [{"score": v, "ik_reached": r, "seconds": 1.0, "curve_reward": [0.1, v]} for v, r in zip(scores, reached)]
+
+    results = {("1,1,1,2,0", 0): history([0.2, 0.5], [True, True]), ("1,1,1,2,0", 1): history([0.4], [True]),
+               ("1,1,2,0,0", 0): history([0.7], [False]), ("1,1,2,0,0", 1): history([0.1, 0.05], [True, True])}
+    rows = compare_styles(results, str(tmp_path), _config())
+    table = json.loads((tmp_path / "comparison.json").read_text())
+    standard, other = table["styles"]
+    assert table["ranking"] == ["1,1,1,2,0", "1,1,2,0,0"] == [r[0] for r in rows]
+    assert standard["scores"] == [0.5, 0.4] and other["scores"] == [0.7, 0.1]
+    assert standard["mean"] == pytest.approx(0.45) and other["std"] == pytest.approx(0.3)
+    assert other["reached_share"] == pytest.approx(2 / 3) and standard["reached_share"] == 1.0
+    assert rows[1][2] == pytest.approx(0.4 / 0.45)
+    assert (tmp_path / "comparison.png").exists() and "0.700000 0.100000" in (tmp_path / "comparison.csv").read_text()

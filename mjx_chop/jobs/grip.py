@@ -384,57 +384,92 @@ def render_rollout_gif(m: Any, qpos: np.ndarray, path: str, labels: list[str], e
 
 
 def run_grip_all(configs: list[GripRunConfig], out: str, overwrite: bool = False,
-                 log: Callable[[str], None] = print) -> list[tuple]:
-    """The BO of every style (one config each), then their comparison (``comparison.png`` /
-    ``.csv`` under ``out``); returns ``compare_styles``' rows. Several processes
-    (``mjx-chop --processes N grip-all``) split the styles round-robin, each running its own in
-    ``out/STYLE`` (one machine or a shared filesystem) with its own compiled pipeline; the
-    coordinator then reads every style's history and draws the comparison (the other processes
-    return []). A style's run folder does not depend on the process count, so an interrupted
-    run resumes on any number of processes."""
+                 log: Callable[[str], None] = print, results_dir: str | None = None) -> list[tuple]:
+    """The BO of every (style, seed) config, then their comparison (``comparison.png`` /
+    ``.csv`` / ``.json`` under ``results_dir``, default ``out``); returns ``compare_styles``'
+    rows. Each config runs in ``out/STYLE/seedN``. Several processes (``mjx-chop --processes N
+    grip-all``) split the configs round-robin, each with its own compiled pipeline; the
+    coordinator then reads every history and draws the comparison (the other processes return
+    []). A run folder does not depend on the process count, so an interrupted run resumes on any
+    number of processes."""
+    keys = [(cfg.style, cfg.seed) for cfg in configs]
+    if len(set(keys)) != len(keys):
+        raise ConfigError(f"grip-all was given the same style and seed twice: {keys}")
     lay = distributed.layout()
     pipe = None
-    dirs = {cfg.style: os.path.join(out, run_dir_name(parse_style(cfg.style))) for cfg in configs}
+    dirs = {(cfg.style, cfg.seed): os.path.join(out, run_dir_name(parse_style(cfg.style)), f"seed{cfg.seed}")
+            for cfg in configs}
     for cfg in lay.mine(configs):
         pipe = pipe or GripPipeline(cfg.tracking, cfg.resolved_ppo(), cfg.bo.batch, split_candidates=False)
-        log(f"=== style ({cfg.style}) {parse_style(cfg.style).name or ''}"
+        log(f"=== style ({cfg.style}) {parse_style(cfg.style).name or ''} seed {cfg.seed}"
             + (f" [process {lay.process_id}]" if lay.num_processes > 1 else ""))
-        run_grip(cfg, dirs[cfg.style], overwrite=overwrite, pipeline=pipe, log=log)
+        run_grip(cfg, dirs[(cfg.style, cfg.seed)], overwrite=overwrite, pipeline=pipe, log=log)
     distributed.barrier("grip-all: every style done")
     if not lay.is_coordinator:
         return []
-    results = {cfg.style: load_checkpoint(dirs[cfg.style], cfg) for cfg in configs}
-    return compare_styles(results, os.path.join(out, "comparison.png"), os.path.join(out, "comparison.csv"),
-                          configs[0].resolved_ppo().samples_per_epoch)
+    results = {(cfg.style, cfg.seed): load_checkpoint(dirs[(cfg.style, cfg.seed)], cfg) for cfg in configs}
+    return compare_styles(results, results_dir or out, configs[0])
 
 
-def compare_styles(results: dict[str, list[dict]], path_png: str, path_csv: str, samples_per_epoch: int) -> list[tuple]:
-    """Fig. learning_curve: each style's best training curve, normalized by the best score of
-    all styles; CSV ranking of best scores. Returns [(style, best score, normalized)] sorted."""
+def compare_styles(results: dict[tuple[str, int], list[dict]], out_dir: str, config: GripRunConfig) -> list[tuple]:
+    """Per style, the best score of each seed's BO (its spread over seeds), the share of
+    evaluations whose IK reached every contact, and Fig. learning_curve (each style's mean curve
+    of its seeds' best grips, normalized by the best of all) with the scores' bars (mean ± std
+    over seeds). Writes ``comparison.{png,csv,json}`` into ``out_dir``. Returns
+    [(style, mean best score, normalized)] sorted best first."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    bests = {s: max(h, key=lambda r: r["score"]) for s, h in results.items() if h}
-    top = max(b["score"] for b in bests.values())
-    rows = sorted(((s, b["score"], b["score"] / top if top > 0 else 0.0) for s, b in bests.items()),
-                  key=lambda r: -r[1])
-    fig, ax = plt.subplots(figsize=(8, 5))
-    for s, b in bests.items():
-        steps = (np.arange(len(b["curve_reward"])) + 1) * samples_per_epoch
-        curve = np.asarray(b["curve_reward"]) / max(np.max([np.max(v["curve_reward"]) for v in bests.values()]), 1e-12)
-        ax.plot(steps, curve, lw=2.5 if s == "1,1,1,2,0" else 1.0, label=s)
+    styles: dict[str, dict[int, list[dict]]] = {}
+    for (style, seed), history in results.items():
+        if history:
+            styles.setdefault(style, {})[seed] = history
+    table = []
+    for style, by_seed in styles.items():
+        bests = {seed: max(h, key=lambda r: r["score"]) for seed, h in sorted(by_seed.items())}
+        scores = [float(b["score"]) for b in bests.values()]
+        evals = [r for h in by_seed.values() for r in h]
+        table.append({"style": style, "name": parse_style(style).name, "seeds": list(bests),
+                      "scores": scores, "mean": float(np.mean(scores)), "std": float(np.std(scores)),
+                      "reached_share": float(np.mean([r["ik_reached"] for r in evals])), "evaluations": len(evals),
+                      "wall_s": float(sum(r["seconds"] for r in evals)),
+                      "_curve": np.mean([b["curve_reward"] for b in bests.values()], axis=0)})
+    table.sort(key=lambda r: -r["mean"])
+    top = table[0]["mean"] if table else 0.0
+    rows = [(r["style"], r["mean"], r["mean"] / top if top > 0 else 0.0) for r in table]
+    ppo = config.resolved_ppo()
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5))
+    peak = max((float(np.max(r["_curve"])) for r in table), default=1.0)
+    for r in table:
+        steps = (np.arange(len(r["_curve"])) + 1) * ppo.samples_per_epoch
+        ax.plot(steps, r["_curve"] / max(peak, 1e-12), lw=2.5 if r["style"] == "1,1,1,2,0" else 1.0,
+                label=f"{r['style']} {r['name'] or ''}".strip())
     ax.set_xlabel("env steps")
-    ax.set_ylabel("normalized return per step")
+    ax.set_ylabel("normalized return per step (mean of seeds' best grips)")
     ax.set_title("Training curves of the best grip per style")
     ax.legend(fontsize=7, ncol=2)
+    bx.bar(range(len(table)), [r["mean"] for r in table], yerr=[r["std"] for r in table], capsize=4, color="tab:blue")
+    for i, r in enumerate(table):
+        bx.plot([i] * len(r["scores"]), r["scores"], "k.", ms=5)
+    bx.set_xticks(range(len(table)), [r["style"] for r in table], rotation=45, fontsize=8)
+    bx.set_ylabel("best score per seed (mean ± std, dots: seeds)")
+    bx.set_title(f"Styles ranked ({len(table[0]['seeds']) if table else 0} seeds, budget {config.budget})")
     fig.tight_layout()
-    save_figure(fig, path_png, dpi=100)
+    os.makedirs(out_dir, exist_ok=True)
+    save_figure(fig, os.path.join(out_dir, "comparison.png"), dpi=100)
     text = io.StringIO()
     w = csv.writer(text)
-    w.writerow(["style", "best_score", "normalized"])
-    for r in rows:
-        w.writerow([r[0], f"{r[1]:.6f}", f"{r[2]:.4f}"])
-    atomic_write_text(path_csv, text.getvalue())
+    w.writerow(["style", "name", "mean_best_score", "std", "normalized", "scores_per_seed", "reached_share"])
+    for r, row in zip(table, rows):
+        w.writerow([r["style"], r["name"], f"{r['mean']:.6f}", f"{r['std']:.6f}", f"{row[2]:.4f}",
+                    " ".join(f"{v:.6f}" for v in r["scores"]), f"{r['reached_share']:.3f}"])
+    atomic_write_text(os.path.join(out_dir, "comparison.csv"), text.getvalue())
+    write_json({"styles": [{k: v for k, v in r.items() if not k.startswith("_")} for r in table],
+                "ranking": [r["style"] for r in table], "budget": config.budget,
+                "evals_per_seed": config.bo.max_evals, "ppo_epochs": ppo.num_epochs,
+                "provenance": provenance(config={"configs": sorted(f"{s}/seed{k}" for s, k in results),
+                                                 "first": config.to_dict()})},
+               os.path.join(out_dir, "comparison.json"))
     return rows
