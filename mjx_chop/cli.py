@@ -472,9 +472,19 @@ def cmd_relocate(args: argparse.Namespace) -> int:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
-    """Reload a relocation run's policy and render one held-out task."""
+    """Reload a relocation run's policy and render one held-out task, or a grip run's best
+    policy and its maneuvers."""
     from mjx_chop.jobs import relocate
 
+    if os.path.exists(os.path.join(args.run, "best_policy.msgpack")):
+        import mjx_chop
+        from mjx_chop.jobs.grip import play_grip
+
+        mjx_chop.enable_compilation_cache()
+        got = play_grip(args.run, args.out)
+        print(f"grip run {args.run}: evaluation {got['evaluation']} replayed, score {got['score']:.5f} "
+              f"(recorded {got['recorded_score']:.5f}); written {got['gif']}")
+        return 0
     out = relocate.play(args.run, args.out, args.task)
     print(f"task {args.task}: {'success' if out['success'] else 'failure'} (object {out['distance_m']:.3f} m from its "
           f"goal); written {out['gif']}")
@@ -669,10 +679,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sequences", type=int, default=20,
                    help="consecutive-relocation sequences of 8 evaluated, replanned from the simulation (default 20; 0: none)")
     s.set_defaults(fn=cmd_relocate)
-    s = sub.add_parser("play", help="render a relocation run's policy on one held-out task")
-    s.add_argument("run", help="run folder of `mjx-chop relocate` (e.g. runs/relocate/standard)")
-    s.add_argument("--task", type=int, default=0, help="held-out task index (default 0)")
-    s.add_argument("--out", default=None, help="GIF path (default RUN/play_taskK.gif)")
+    s = sub.add_parser("play", help="render a relocation run's policy on one held-out task, or a grip run's best policy")
+    s.add_argument("run", help="run folder of `mjx-chop relocate` (e.g. runs/relocate/standard) or of `mjx-chop grip` "
+                               "(e.g. runs/grip/standard)")
+    s.add_argument("--task", type=int, default=0, help="held-out task index (relocation; default 0)")
+    s.add_argument("--out", default=None, help="GIF path (default RUN/play_taskK.gif, grip: RUN/play.gif)")
     s.set_defaults(fn=cmd_play)
     s = sub.add_parser("bench-distributed", help="data-parallel PPO on N local processes vs one process (ratio, same result)")
     s.add_argument("--compare", type=int, default=2, help="processes of the multi-process run")

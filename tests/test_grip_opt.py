@@ -147,6 +147,20 @@ def test_resume_gives_the_same_history(tmp_path, pipeline) -> None:
         assert (out / name).exists(), name
     best = json.loads((out / "best_pose.json").read_text())
     assert best["score"] == max(h["score"] for h in full)
+    # play reloads the best policy and grip and scores them as the run did
+    from mjx_chop.jobs.grip import play_grip
+
+    played = play_grip(str(out), str(tmp_path / "play.gif"), pipeline=pipeline)
+    assert played["recorded_score"] == best["score"] and os.path.exists(played["gif"])
+    assert played["score"] == pytest.approx(best["score"], rel=1e-6, abs=1e-7)
+    (out / "best_policy.msgpack").write_bytes(b"not msgpack")
+    with pytest.raises(ConfigError, match="does not hold this run's policy"):
+        play_grip(str(out), str(tmp_path / "play.gif"), pipeline=pipeline)
+    stored = json.loads((out / "config.json").read_text())
+    stored["bo"]["made_by"] = "older code"
+    (out / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match="another version"):
+        play_grip(str(out), pipeline=pipeline)
 
 
 def test_checkpoint_refusals(tmp_path, pipeline) -> None:

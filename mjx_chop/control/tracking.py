@@ -113,6 +113,14 @@ class TrackingConfig:
         d["scene"] = self.scene.to_dict()
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrackingConfig":
+        """The config ``to_dict`` wrote (JSON lists back to tuples)."""
+        d = dict(d)
+        scene = SceneConfig.from_dict(d.pop("scene"))
+        maneuvers = tuple(Maneuver(**{**m, "arm_offset": tuple(m["arm_offset"])}) for m in d.pop("maneuvers"))
+        return cls(scene=scene, maneuvers=maneuvers, **d)
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)

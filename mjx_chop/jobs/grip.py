@@ -58,6 +58,25 @@ class GripRunConfig:
                 "hand_reference": self.hand_reference, "opening": dataclasses.asdict(self.opening)}
 
 
+def run_config_from_dict(d: dict[str, Any]) -> GripRunConfig:
+    """The config a run folder's ``config.json`` holds; one this code would not write the same
+    way (a run made by older code) is refused with the fields that differ."""
+    try:
+        ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["ppo"].items()})
+        config = GripRunConfig(style=d["style"], budget=d["budget"], seed=int(d["seed"]), bo=BOConfig(**d["bo"]),
+                               tracking=TrackingConfig.from_dict(d["tracking"]), ppo=ppo,
+                               hand_reference=d["hand_reference"], opening=OpeningSearch(**d["opening"]))
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"the run's config.json cannot be read by this code ({type(exc).__name__}: {exc}); "
+                          "it was written by another version") from None
+    again = json.loads(json.dumps(config.to_dict()))
+    if again != d:
+        diff = sorted(k for k in set(again) | set(d) if again.get(k) != d.get(k))
+        raise ConfigError(f"the run's config.json differs from what this code writes for it (in: {', '.join(diff)}); "
+                          "it was written by another version")
+    return config
+
+
 def make_run_config(style: str, budget: str = "cpu", seed: Any = 0, **changes: Any) -> GripRunConfig:
     """Validated run config. ``style``: tuple text or name; ``seed``: an integer."""
     try:
@@ -473,3 +492,39 @@ def compare_styles(results: dict[tuple[str, int], list[dict]], out_dir: str, con
                                                  "first": config.to_dict()})},
                os.path.join(out_dir, "comparison.json"))
     return rows
+
+
+def play_grip(run_dir: str, out: str | None = None, pipeline: GripPipeline | None = None) -> dict[str, Any]:
+    """Reload a grip run's best candidate and policy (``best_policy.msgpack``), rebuild its grip
+    (IK + the physical opening, as the run did), roll out the maneuvers with the deterministic
+    policy and write a GIF. Returns the score, the score the run recorded for it and the GIF."""
+    from flax import serialization
+
+    paths = {name: os.path.join(run_dir, name) for name in ("config.json", CHECKPOINT, "best_policy.msgpack")}
+    for path in paths.values():
+        if not os.path.exists(path):
+            raise ConfigError(f"{path} does not exist: {run_dir!r} is not a grip run with a trained policy")
+    with open(paths["config.json"]) as f:
+        config = run_config_from_dict(json.load(f))
+    history = load_checkpoint(run_dir, config)
+    if not history:
+        raise ConfigError(f"{paths[CHECKPOINT]} holds no evaluation")
+    best = max(history, key=lambda h: h["score"])
+    pipe = pipeline or GripPipeline(config.tracking, config.resolved_ppo(), 1, split_candidates=False)
+    style = parse_style(config.style, len(pipe.ik.fingers))
+    grip, _ = pipe.grips(style, np.asarray(best["x"])[None], config.hand_reference, config.opening)
+    ts = pipe.init(jax.random.key(0)[None], grip)
+    first = lambda tree: jax.tree.map(lambda a: np.asarray(a[0]), tree)  # noqa: E731
+    with open(paths["best_policy.msgpack"], "rb") as f:
+        try:
+            state = serialization.msgpack_restore(f.read())
+            normalizer = serialization.from_state_dict(first(ts.normalizer), state["normalizer"])
+            params = serialization.from_state_dict(first(ts.params), state["params"])
+        except Exception as exc:
+            raise ConfigError(f"{paths['best_policy.msgpack']} does not hold this run's policy "
+                              f"({type(exc).__name__}: {exc})") from None
+    batch = lambda tree: jax.tree.map(lambda a: jnp.asarray(a)[None], tree)  # noqa: E731
+    ev = jax.tree.map(np.asarray, pipe.evaluate(batch(normalizer), batch(params), grip))
+    gif = render_rollout_gif(pipe.env.mj_model, ev.qpos[0], out or os.path.join(run_dir, "play.gif"),
+                             [m.name for m in config.tracking.maneuvers])
+    return {"score": float(ev.score[0]), "recorded_score": float(best["score"]), "evaluation": best["k"], "gif": gif}
