@@ -273,8 +273,14 @@ def _grip_config(args: argparse.Namespace, style: str, seed: int | None = None):
     ppo = budget(args.budget)
     if args.epochs is not None:
         ppo = dataclasses.replace(ppo, num_epochs=args.epochs)
+    from mjx_chop.control.tracking import maneuver_scene
+
+    scene = maneuver_scene()
+    if args.hand != scene.morphology:
+        scene = dataclasses.replace(scene, morphology=args.hand)
+        scene.validate()
     return make_run_config(style, args.budget, args.seed if seed is None else seed, bo=bo, ppo=ppo,
-                           tracking=TrackingConfig(impl=args.impl),
+                           tracking=TrackingConfig(scene=scene, impl=args.impl),
                            hand_reference=args.hand_reference)
 
 
@@ -283,10 +289,12 @@ def cmd_grip(args: argparse.Namespace) -> int:
     import mjx_chop
     from mjx_chop.jobs.grip import run_dir_name, run_grip
     from mjx_chop.grip.styles import parse_style
+    from mjx_chop.scene.hand import hand_geometry
 
     mjx_chop.enable_compilation_cache()
     cfg = _grip_config(args, args.style)
-    out = os.path.join(args.out, run_dir_name(parse_style(cfg.style)))
+    base = args.out if args.hand == "standard" else os.path.join(args.out, args.hand)
+    out = os.path.join(base, run_dir_name(parse_style(cfg.style, len(hand_geometry(args.hand).finger_names))))
     t = time.perf_counter()
     history = run_grip(cfg, out, overwrite=args.overwrite)
     best = max(history, key=lambda h: h["score"])
@@ -304,20 +312,26 @@ def cmd_grip_all(args: argparse.Namespace) -> int:
     from mjx_chop.bench.feasible import NAMED_STYLES
 
     mjx_chop.enable_compilation_cache()
-    if args.styles == "all":
-        styles = enumerate_styles(5)
+    from mjx_chop.scene.hand import hand_geometry
+
+    n_fingers = len(hand_geometry(args.hand).finger_names)
+    if args.styles == "all" or (args.styles is None and n_fingers != 5):
+        styles = enumerate_styles(n_fingers)
     else:
-        styles = [parse_style(s) for s in (args.styles.split(";") if args.styles else NAMED_STYLES)]
+        styles = [parse_style(s, n_fingers) for s in (args.styles.split(";") if args.styles else NAMED_STYLES)]
     seeds = [_int_seed(t.strip()) for t in args.seeds.split(",") if t.strip()]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds {args.seeds!r}: give distinct integer seeds, e.g. 0,1,2")
     t = time.perf_counter()
     configs = [_grip_config(args, ",".join(map(str, st.contacts)), seed) for st in styles for seed in seeds]
-    rows = run_grip_all(configs, args.out, overwrite=args.overwrite, results_dir=args.results)
+    out, results = args.out, args.results
+    if args.hand != "standard":  # one folder per hand
+        out, results = os.path.join(out, args.hand), os.path.join(results, args.hand)
+    rows = run_grip_all(configs, out, overwrite=args.overwrite, results_dir=results)
     for s, score, norm in rows:
         print(f"{s:>10}  best score (mean of {len(seeds)} seeds) {score:.5f}  normalized {norm:.3f}")
     print(f"{len(configs)} runs ({len(styles)} styles × {len(seeds)} seeds) in {time.perf_counter() - t:.0f} s; "
-          f"comparison in {args.results}/")
+          f"comparison in {results}/")
     return 0
 
 
@@ -599,6 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
             s.add_argument("--results", default=os.path.join(RESULTS_DIR, "grip"),
                            help="folder of comparison.{png,csv,json}")
         s.add_argument("--budget", default="cpu", help="cpu (minutes here) or paper (SPEC §5, for a GPU)")
+        s.add_argument("--hand", default="standard", help="hand morphology: standard, long, large, trifinger")
         if name == "grip":
             s.add_argument("--seed", type=_seed_arg, default=0, help="integer seed (default 0)")
         s.add_argument("--evals", type=int, default=None, help="BO evaluations (default 10)")

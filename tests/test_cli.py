@@ -38,6 +38,7 @@ def test_models_json(capsys) -> None:
         (["grip-all", "--styles", "standard;1,1"], "has 2 entries"),
         (["grip-all", "--seeds", "0,x"], "--seed='x' is not an integer"),
         (["grip-all", "--seeds", "1,1"], "give distinct integer seeds"),
+        (["grip", "standard", "--hand", "octopus"], "unknown morphology 'octopus'"),
         (["grip", "standard", "--impl", "jax"], "noslip_iterations=10 cannot be honoured by impl 'jax'"),
         (["tracking-learns", "--seed", "one"], "--seed='one' is not an integer"),
         (["bench-robustness", "--envs", "0"], "--envs=0 must be ≥ 1"),
