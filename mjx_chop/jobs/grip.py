@@ -69,12 +69,17 @@ def run_config_from_dict(d: dict[str, Any]) -> GripRunConfig:
     except (KeyError, TypeError) as exc:
         raise ConfigError(f"the run's config.json cannot be read by this code ({type(exc).__name__}: {exc}); "
                           "it was written by another version") from None
-    again = json.loads(json.dumps(config.to_dict()))
-    if again != d:
-        diff = sorted(k for k in set(again) | set(d) if again.get(k) != d.get(k))
+    diff = config_differences(config, d)
+    if diff:
         raise ConfigError(f"the run's config.json differs from what this code writes for it (in: {', '.join(diff)}); "
                           "it was written by another version")
     return config
+
+
+def config_differences(config: GripRunConfig, stored: dict[str, Any]) -> list[str]:
+    """Top-level fields where ``stored`` (a JSON-read config) differs from ``config``."""
+    want = json.loads(json.dumps(config.to_dict()))
+    return sorted(k for k in set(want) | set(stored) if want.get(k) != stored.get(k))
 
 
 def make_run_config(style: str, budget: str = "cpu", seed: Any = 0, **changes: Any) -> GripRunConfig:
@@ -185,9 +190,8 @@ def load_checkpoint(out_dir: str, config: GripRunConfig) -> list[dict]:
         saved, history = data["config"], data["history"]
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise ConfigError(f"{path} is not a valid grip checkpoint ({e}); pass --overwrite to start over") from e
-    want = json.loads(json.dumps(config.to_dict()))
-    if saved != want:
-        diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
+    diff = config_differences(config, saved)
+    if diff:
         raise ConfigError(f"{path} was written for another config (differs in: {', '.join(diff)}); "
                           "pass --overwrite to replace it, or choose another --out")
     return history
