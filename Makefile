@@ -82,7 +82,7 @@ VALUES ?=
 TASK ?= grip
 SEEDS ?= 0,1
 sweep: $(STAMP)
-	$(BIN)/mjx-chop sweep --param $(PARAM) $(if $(VALUES),--values '$(VALUES)') --task $(TASK) --seeds $(SEEDS) --budget $(BUDGET) --results experiments/results/sweeps/$(PARAM)
+	$(BIN)/mjx-chop sweep --param $(PARAM) $(if $(VALUES),--values '$(VALUES)') --task $(TASK) --seeds $(SEEDS) --budget $(BUDGET) $(if $(EPOCHS),--epochs $(EPOCHS)) --results experiments/results/sweeps/$(if $(filter relocate,$(TASK)),relocate/)$(PARAM)
 
 relocate: $(STAMP)
 	$(BIN)/mjx-chop --processes $(PROCESSES) relocate --style $(STYLE) --budget $(BUDGET) --seed $(SEED)

@@ -370,10 +370,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                           f"{', '.join(sweep.PAPER_VALUES)})")
     seeds = tuple(_int_seed(s) for s in args.seeds.split(",") if s.strip())
     cfg = sweep.SweepConfig(param=args.param, values=tuple(map(_freeze, sweep.parse_values(args.param, values))),
-                            task=args.task, seeds=seeds, budget=args.budget, impl=args.impl,
+                            task=args.task, seeds=seeds, budget=args.budget, impl=args.impl, style=args.style,
                             envs_per_group=args.envs_per_group, num_epochs=args.epochs)
     cfg.validate()
-    out = args.out or os.path.join("runs", "sweeps", args.param)
+    out = args.out or os.path.join("runs", "sweeps", *(("relocate",) if args.task == "relocate" else ()), args.param)
     sweep.run_sweep(cfg, out, results_dir=args.results, overwrite=args.overwrite, stop_after=args.stop_after,
                     throughput=not args.no_throughput, command=_command(), log=lambda m: print(m, flush=True))
     return 0
@@ -668,7 +668,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--values", default=None,
                    help="JSON list of settings, e.g. '[0.5, 1, 2]' or '[[0.9, 0.95, 0.001]]' (solimp: d0, dwidth, "
                         "width m); default for solimp and impratio: the paper's")
-    s.add_argument("--task", default="grip", help="grip (relocation when it exists)")
+    s.add_argument("--task", default="grip",
+                   help="grip (the style's open-close maneuvers) or relocate (the relocation run's planned tasks; "
+                        "one process)")
+    s.add_argument("--style", default="standard", help="gripping style name or tuple (default standard)")
     s.add_argument("--seeds", default="0,1", help="comma list of integer seeds (default 0,1)")
     s.add_argument("--budget", default="cpu", help="cpu or paper (the PPO settings of each group)")
     s.add_argument("--impl", default=None, help="backend: c (default on CPU) or jax")

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from mjx_chop.errors import ConfigError
-from mjx_chop.jobs.sweep import SweepConfig, SweepProgram, load_state, parse_values, run_sweep
+from mjx_chop.jobs.checkpoint import load_state
+from mjx_chop.jobs.sweep import SweepConfig, SweepProgram, parse_values, run_sweep
 from mjx_chop.sim.params import DomainRandomization, default_params
 
 # Two impratio settings far apart, one seed each; tiny budget on a 20-step task.
@@ -65,7 +66,7 @@ def test_sweep_compiles_once_and_resumes_to_the_same_result(program, tmp_path) -
 
 
 def test_checkpoint_round_trip_keeps_keys_and_refuses_other_shapes(tmp_path) -> None:
-    from mjx_chop.jobs.sweep import save_state
+    from mjx_chop.jobs.checkpoint import save_state
 
     tree = {"k": jax.random.split(jax.random.key(3), 2), "x": jnp.arange(3.0)}
     save_state(str(tmp_path / "s.npz"), tree, {"calls": 1})
@@ -130,3 +131,37 @@ def test_trainer_draws_physics_per_episode(program) -> None:
     ts2, metrics = jax.jit(tr.run_epochs)(ts, program.grip)
     assert np.all(np.isfinite(np.asarray(metrics["reward"])))
     assert np.any(np.asarray(ts2.env_physics.pair_friction) != np.asarray(ts.env_physics.pair_friction))  # episodes ended
+
+
+def test_relocation_sweep_trains_each_setting_on_its_own_physics_and_resumes(tmp_path) -> None:
+    """Task "relocate" (the suite's two-task synthetic relocation run, tiny trainer): one
+    compile for a straight and a stopped-and-resumed sweep, the same result both ways; each
+    group's evaluation follows its own physics (swapping the settings swaps the rollouts), and
+    the two impratio settings move the sticks differently."""
+    from test_relocation import tiny_relocation_run
+
+    env, run_cfg, fake_setup = tiny_relocation_run()
+    cfg = SweepConfig(param="impratio", values=(0.5, 10.0), seeds=(0,), task="relocate", relocate=run_cfg,
+                      envs_per_group=4, num_epochs=2, epochs_per_call=1, hidden=(32, 32))
+    prog = SweepProgram(cfg)
+    straight = run_sweep(cfg, str(tmp_path / "a"), throughput=False, log=lambda m: None, program=prog,
+                         make_setup=fake_setup)
+    assert run_sweep(cfg, str(tmp_path / "b"), stop_after=1, throughput=False, log=lambda m: None, program=prog,
+                     make_setup=fake_setup) is None
+    resumed = run_sweep(cfg, str(tmp_path / "b"), throughput=False, log=lambda m: None, program=prog,
+                        make_setup=lambda *a: pytest.fail("a resume must reuse the run's setup.npz"))
+    assert prog.traces == 1
+    for name in ("env_steps", "train_reward", "episode_len"):
+        assert resumed["curves"][name] == straight["curves"][name]
+    assert resumed["final_scores"] == straight["final_scores"]
+    assert straight["curves"]["episode_len"] == [100, 110]  # the relocation run's curriculum
+    assert len(straight["open_loop_success"]) == 2 and straight["eval_tasks"] == 2
+    with open(tmp_path / "b" / "sweep.json") as f:
+        assert json.load(f)["provenance"]["commit"]
+    assert os.path.exists(tmp_path / "b" / "sweep.png") and os.path.exists(tmp_path / "b" / "setup.npz")
+    # group g plays under setting g: swapping the groups' physics swaps their rollouts
+    open_loop = prog.evaluate_relocation(None)
+    prog.physics = jax.tree.map(lambda a: a[::-1], prog.physics)
+    swapped = prog.evaluate_relocation(None)
+    np.testing.assert_allclose(swapped["qpos"], open_loop["qpos"][::-1], atol=1e-6)
+    assert np.max(np.abs(open_loop["qpos"][0] - open_loop["qpos"][1])) > 1e-5

@@ -37,7 +37,7 @@ from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.ik import REACHED, GripIK
 from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import atomic_write_bytes, provenance, write_json
-from mjx_chop.jobs.sweep import load_state, save_state
+from mjx_chop.jobs.checkpoint import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
 from mjx_chop.planner.plan import PHASES, STATUS_CODE, Planner, PlannerConfig
 from mjx_chop.planner.retime import retime
