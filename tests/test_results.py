@@ -101,3 +101,21 @@ def test_relocation_result_matches_todays_config() -> None:
     assert _plain(recorded) == _plain(RelocateRunConfig().to_dict())
     # the PPO settings as trained (a budget default is code, not a field: from_dict re-derives them)
     assert result["provenance"]["config"]["ppo"] == _plain(dataclasses.asdict(RelocateRunConfig().ppo()))
+
+
+def test_relocation_sweep_result_matches_todays_config() -> None:
+    """The shipped relocation sweep ran today's default relocation run (its setup, scene,
+    curriculum) with the PPO settings today's code gives its groups."""
+    from mjx_chop.jobs.sweep import PAPER_VALUES, SweepConfig
+
+    result = _load("sweeps/relocate/solimp/sweep.json")
+    assert {"values", "final_scores", "open_loop_success", "seeds", "compiles", "throughput_ratio",
+            "eval_tasks"} <= set(result)
+    assert result["values"] == PAPER_VALUES["solimp"] and result["eval_tasks"] >= 50
+    recorded = result["provenance"]["config"]
+    cfg = SweepConfig(param="solimp", values=tuple(tuple(v) for v in result["values"]), task="relocate",
+                      seeds=tuple(result["seeds"]), envs_per_group=result["envs_per_group"],
+                      num_epochs=recorded["ppo"]["num_epochs"])
+    assert recorded["sweep"]["relocate"] == _plain(cfg.relocation().to_dict())
+    assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
+    assert recorded["tracking"] == _plain(cfg.relocation().env.to_dict())
