@@ -50,7 +50,8 @@ def test_models_json(capsys) -> None:
         (["sweep", "--param", "impratio", "--values", "[-1]"], "impratio value -1 is out of range; allowed: > 0"),
         (["sweep", "--param", "friction", "--values", "[-0.5]"], "allowed: ≥ 0"),
         (["sweep", "--param", "friction"], "--values is required"),
-        (["sweep", "--param", "impratio", "--task", "relocate"], "task 'relocate' has no sweep yet"),
+        (["sweep", "--param", "impratio", "--task", "throw"], "unknown sweep task 'throw'; allowed: grip, relocate"),
+        (["sweep", "--param", "impratio", "--task", "relocate", "--style", "octopus"], "cannot read style 'octopus'"),
         (["sweep", "--param", "impratio", "--seeds", "0,0"], "distinct integers"),
     ],
 )
