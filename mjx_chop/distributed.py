@@ -26,7 +26,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -178,6 +178,36 @@ def barrier(name: str, timeout_s: float = BARRIER_TIMEOUT_S) -> None:
         multihost_utils.sync_global_devices(f"{name} #{count}")
         return
     client.wait_at_barrier(f"mjx_chop: {name} #{count}", int(timeout_s * 1000))
+
+
+def compiled_in_step(fn: Callable, name: str, lay: "Layout | None" = None) -> Callable:
+    """``fn`` (a ``jax.jit`` function whose program holds cross-process collectives) called so that
+    every process has finished compiling before any runs it: on the first call for each input
+    signature (tree, shapes, dtypes, shardings) it is compiled ahead of time, then the processes meet
+    at a coordination-service ``barrier``. Without it a process that compiles more slowly than the
+    others (a busy core) leaves them waiting inside the first collective, whose Gloo rendezvous gives
+    up after a fixed 30 s. One process: ``fn`` itself."""
+    lay = lay or layout()
+    if lay.num_processes == 1:
+        return fn
+    import jax
+
+    executables: dict[Any, Any] = {}
+
+    def signature(args: tuple) -> Any:
+        leaves, tree = jax.tree.flatten(args)
+        return tree, tuple((getattr(a, "shape", None), str(getattr(a, "dtype", type(a))), getattr(a, "sharding", None))
+                           for a in leaves)
+
+    def call(*args: Any) -> Any:
+        key = signature(args)
+        exe = executables.get(key)
+        if exe is None:
+            exe = executables[key] = fn.lower(*args).compile()
+            barrier(f"compiled {name}")
+        return exe(*args)
+
+    return call
 
 
 # ------------------------------------------------------------------ global arrays ↔ host arrays

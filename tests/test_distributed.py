@@ -23,7 +23,9 @@ from mjx_chop.errors import ConfigError
 
 from conftest import TINY_PPO, TINY_TRACKING  # noqa: E402
 
-TWO_PROCESS_TIMEOUT_S = 300
+# A hang guard, not a timing: alone here the two-process trainer worker takes ~380 s (its programs
+# hold host callbacks, which JAX's persistent cache does not keep, so every run compiles).
+TWO_PROCESS_TIMEOUT_S = 900
 
 
 @pytest.fixture(scope="module")

@@ -675,7 +675,7 @@ def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: D
         return DataParallel(trainer=tr, layout=layout, init=jax.jit(tr.init), run_epochs=jax.jit(tr.run_epochs))
     from jax.sharding import PartitionSpec as P
 
-    from mjx_chop.distributed import DATA_AXIS
+    from mjx_chop.distributed import DATA_AXIS, compiled_in_step
 
     tr = make_train(env, config, randomize, DATA_AXIS, layout.shards, sync)
     rep, dat = P(), P(DATA_AXIS)
@@ -683,13 +683,14 @@ def data_parallel(env: TrackingEnv, config: PPOConfig, layout: Any, randomize: D
                             env_physics=dat if randomize is not None else None, first_states=rep, key=rep,
                             env_steps=rep, epoch=rep, lr_scale=rep)
 
-    def mapped(fn, in_specs, out_specs):
-        return jax.jit(jax.shard_map(fn, mesh=layout.mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False))
+    def mapped(fn, in_specs, out_specs, name):
+        sharded_fn = jax.jit(jax.shard_map(fn, mesh=layout.mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False))
+        return compiled_in_step(sharded_fn, name, layout)
 
-    init_with = mapped(tr.init, (rep, rep, rep), state_spec)
-    init_without = mapped(lambda k, g: tr.init(k, g, None), (rep, rep), state_spec)
-    run_with = mapped(tr.run_epochs, (state_spec, rep, rep), (state_spec, rep))
-    run_without = mapped(lambda s, g: tr.run_epochs(s, g, None), (state_spec, rep), (state_spec, rep))
+    init_with = mapped(tr.init, (rep, rep, rep), state_spec, "trainer init")
+    init_without = mapped(lambda k, g: tr.init(k, g, None), (rep, rep), state_spec, "trainer init")
+    run_with = mapped(tr.run_epochs, (state_spec, rep, rep), (state_spec, rep), "trainer epochs")
+    run_without = mapped(lambda s, g: tr.run_epochs(s, g, None), (state_spec, rep), (state_spec, rep), "trainer epochs")
     out = DataParallel(trainer=tr, layout=layout, init=None, run_epochs=None)
 
     def init(key, grip, physics=None):

@@ -460,6 +460,17 @@ def simulated_bank(env: RelocationEnv, tasks: Tasks) -> Tasks:
     return with_simulated_states(env, tasks, _player(env, steps, None)(tasks, None, None))
 
 
+def bank_for_call(env: RelocationEnv, config: RelocateRunConfig, tasks: Tasks, call: int, epochs_per_call: int
+                  ) -> tuple[Tasks, int, jax.Array]:
+    """The training bank for jitted call ``call`` (``epochs_per_call`` epochs each): the
+    curriculum's episode length at the call's first epoch and starts redrawn with a key of the
+    run's seed and the call. Returns (tasks, episode length in control steps, the draw's key)."""
+    length = curriculum(call * epochs_per_call, env.config.episode_steps, config.curriculum_first_epochs,
+                        config.curriculum_every, config.curriculum_step, config.curriculum_longest)
+    key = jax.random.fold_in(jax.random.key(config.seed), 100 + call)
+    return draw_starts(env, with_episode_len(tasks, length), key), length, key
+
+
 def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = None,
              distance: float | None = None) -> dict[str, Any]:
     """Success on every task of ``policy_apply(normalizer, params, obs)`` with ``state`` =
@@ -559,10 +570,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     for call in range(done_calls, n_calls):
         if stop_after is not None and call - done_calls >= stop_after:
             return {"stopped_after_calls": call}
-        epoch = call * ppo.epochs_per_call
-        length = curriculum(epoch, env.config.episode_steps, config.curriculum_first_epochs, config.curriculum_every,
-                            config.curriculum_step, config.curriculum_longest)
-        train_tasks = draw_starts(env, with_episode_len(train_tasks, length), jax.random.fold_in(key, 100 + call))
+        train_tasks, length, _ = bank_for_call(env, config, train_tasks, call, ppo.epochs_per_call)
         first = reset_all(jax.random.split(jax.random.fold_in(key, 200 + call), env.n_maneuvers), train_tasks,
                           jnp.arange(env.n_maneuvers), None)
         ts = ts.replace(first_states=dp.replicate(first))

@@ -35,9 +35,8 @@ from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.jobs.grips import HAND_REFERENCES, default_grip
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, write_json
 from mjx_chop.jobs.checkpoint import load_state, save_state
-from mjx_chop.control.relocation import (RelocationEnv, Tasks, curriculum, draw_starts, judge, make_tasks, play_tasks,
-                                         with_episode_len)
-from mjx_chop.jobs.relocate import SETUP, RelocateRunConfig, load_setup, save_setup, setup as relocation_setup, simulated_bank
+from mjx_chop.control.relocation import RelocationEnv, Tasks, judge, make_tasks, play_tasks
+from mjx_chop.jobs.relocate import SETUP, RelocateRunConfig, bank_for_call, load_setup, save_setup, setup as relocation_setup, simulated_bank
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 
@@ -273,11 +272,7 @@ class SweepProgram:
         """The train state and data for jitted call ``call`` (task "grip": unchanged)."""
         if self.config.task == "grip":
             return state
-        rc, c = self.config.relocation(), self.env.config
-        length = curriculum(call * self.ppo.epochs_per_call, c.episode_steps, rc.curriculum_first_epochs,
-                            rc.curriculum_every, rc.curriculum_step, rc.curriculum_longest)
-        key = jax.random.fold_in(jax.random.key(rc.seed), 100 + call)
-        self.grip = draw_starts(self.env, with_episode_len(self.grip, length), key)
+        self.grip, _, key = bank_for_call(self.env, self.config.relocation(), self.grip, call, self.ppo.epochs_per_call)
         keys = jax.random.split(jax.random.fold_in(key, 1), (self.config.n_groups, self.env.n_maneuvers))
         first = self._reset_groups(keys, self.grip, self._starts, self.physics)
         return state.replace(first_states=first)
