@@ -34,7 +34,10 @@ from mjx_chop.io import atomic_write_bytes, provenance, write_json
 # KL-adaptive step's thresholds amplify that over epochs (measured, cpu-budget batch: 1e-6 in
 # the first epoch's reward, 3e-3 by epoch 6, 3e-2 by epoch 10). A wrong shard slice (two shards
 # drawing the same noise) moves the first epoch's reward by far more than 1e-5.
-TOLERANCE = {"first_epoch_rel_reward_diff": 1e-5, "first_call_param_ratio": 0.05, "max_rel_reward_diff": 0.05}
+# Native MuJoCo steps bit-identically; what differs is the policy's and normalizer's float order on
+# other row counts, which contact amplifies: the first epoch's reward 1.1e-6 apart on an Intel Xeon,
+# 2.3e-5 on an AMD EPYC (the suite's tiny trainer, 2 × 2 envs vs 1 × 4); another seed: > 1e-3.
+TOLERANCE = {"first_epoch_rel_reward_diff": 1e-4, "first_call_param_ratio": 0.05, "max_rel_reward_diff": 0.05}
 # MJX (impl 'jax'/'warp') is looser: its constraint solver iterates to a tolerance in a
 # while_loop, and under vmap every env iterates until the slowest of its batch has converged, so
 # an env's physics depends on which envs share its batch (measured, one process, tiny task: the
