@@ -103,17 +103,19 @@ def test_relocation_result_matches_todays_config() -> None:
     assert result["provenance"]["config"]["ppo"] == _plain(dataclasses.asdict(RelocateRunConfig().ppo()))
 
 
-def test_relocation_sweep_result_matches_todays_config() -> None:
-    """The shipped relocation sweep ran today's default relocation run (its setup, scene,
+@pytest.mark.parametrize("param", ["solimp", "impratio"])
+def test_relocation_sweep_result_matches_todays_config(param: str) -> None:
+    """The shipped relocation sweeps ran today's default relocation run (its setup, scene,
     curriculum) with the PPO settings today's code gives its groups."""
     from mjx_chop.jobs.sweep import PAPER_VALUES, SweepConfig
 
-    result = _load("sweeps/relocate/solimp/sweep.json")
+    result = _load(f"sweeps/relocate/{param}/sweep.json")
     assert {"values", "final_scores", "open_loop_success", "seeds", "compiles", "throughput_ratio",
             "eval_tasks"} <= set(result)
-    assert result["values"] == PAPER_VALUES["solimp"] and result["eval_tasks"] >= 50
+    assert result["values"] == PAPER_VALUES[param] and result["eval_tasks"] >= 50
     recorded = result["provenance"]["config"]
-    cfg = SweepConfig(param="solimp", values=tuple(tuple(v) for v in result["values"]), task="relocate",
+    values = tuple(tuple(v) if isinstance(v, list) else v for v in result["values"])
+    cfg = SweepConfig(param=param, values=values, task="relocate",
                       seeds=tuple(result["seeds"]), envs_per_group=result["envs_per_group"],
                       num_epochs=recorded["ppo"]["num_epochs"])
     assert recorded["sweep"]["relocate"] == _plain(cfg.relocation().to_dict())
