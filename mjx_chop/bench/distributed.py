@@ -33,10 +33,9 @@ from mjx_chop.io import atomic_write_bytes, provenance, write_json
 # sync "gradients", the minibatch gradient is summed in another order; contact physics and the
 # KL-adaptive step's thresholds amplify that over epochs (measured, cpu-budget batch: 1e-6 in
 # the first epoch's reward, 3e-3 by epoch 6, 3e-2 by epoch 10). A wrong shard slice (two shards
-# drawing the same noise) moves the first epoch's reward by far more than 1e-5.
-# Native MuJoCo steps bit-identically; what differs is the policy's and normalizer's float order on
-# other row counts, which contact amplifies: the first epoch's reward 1.1e-6 apart on an Intel Xeon,
-# 2.3e-5 on an AMD EPYC (the suite's tiny trainer, 2 × 2 envs vs 1 × 4); another seed: > 1e-3.
+# drawing the same noise) moves the first epoch's reward by far more than 1e-4. How far the
+# rounding goes depends on the CPU: the suite's tiny trainer (2 × 2 envs vs 1 × 4) gave 1.1e-6
+# on an Intel Xeon and 2.3e-5 on an AMD EPYC; another seed differs by > 1e-3.
 TOLERANCE = {"first_epoch_rel_reward_diff": 1e-4, "first_call_param_ratio": 0.05, "max_rel_reward_diff": 0.05}
 # MJX (impl 'jax'/'warp') is looser: its constraint solver iterates to a tolerance in a
 # while_loop, and under vmap every env iterates until the slowest of its batch has converged, so

@@ -36,7 +36,8 @@ from mjx_chop.jobs.grips import HAND_REFERENCES, default_grip
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, write_json
 from mjx_chop.jobs.checkpoint import load_state, save_state
 from mjx_chop.control.relocation import RelocationEnv, Tasks, judge, make_tasks, play_tasks
-from mjx_chop.jobs.relocate import SETUP, RelocateRunConfig, bank_for_call, load_setup, save_setup, setup as relocation_setup, simulated_bank
+from mjx_chop.jobs.relocate import (SETUP, RelocateRunConfig, bank_for_call, load_setup, save_setup,
+                                    setup as relocation_setup, simulated_bank)
 from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 
