@@ -27,9 +27,24 @@ def write_json(record: Any, path: str) -> str:
     return atomic_write_text(path, json.dumps(record, indent=2))
 
 
+def cpu_model() -> str:
+    """The host CPU's model name (``/proc/cpuinfo``; else ``platform.processor()``): the 2-core VMs
+    this project runs on change between sessions, and their speeds differ by up to 2×."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
     """Where a result came from: git commit (and whether the tree had uncommitted changes), the
-    command, the config, package versions, the device and the time (UTC)."""
+    command, the config, package versions, the device, the CPU model and the time (UTC)."""
     import datetime
     import platform
     import subprocess
@@ -55,6 +70,7 @@ def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
         "config": config,
         "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "jax": jax.__version__},
         "device": jax.devices()[0].device_kind,
+        "cpu_model": cpu_model(),
         "cpu_count": os.cpu_count(),
         "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }

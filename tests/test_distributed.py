@@ -53,19 +53,22 @@ def one_process_runs() -> tuple[dict, dict]:
     return bench_distributed.train(TINY_PPO, TINY_TRACKING), bench_distributed.train(TINY_PPO, TINY_TRACKING, seed=1)
 
 
-def test_two_processes_follow_the_one_process_learning_curve(tmp_path, one_process_runs) -> None:
-    """Same global batch, same key: two processes × 2 envs each vs one process × 4 envs, in both
-    sync modes, give the same rewards per epoch and parameters whose distance is a small share
+# The default sync mode in the suite; the other with `make test-extended` (each pair of processes
+# compiles its trainer cold: host-callback programs never reach the persistent cache).
+@pytest.mark.parametrize("sync", [SYNC_MODES[0]] + [pytest.param(m, marks=pytest.mark.extended) for m in SYNC_MODES[1:]])
+def test_two_processes_follow_the_one_process_learning_curve(tmp_path, one_process_runs, sync) -> None:
+    """Same global batch, same key: two processes × 2 envs each vs one process × 4 envs, in each
+    sync mode, give the same rewards per epoch and parameters whose distance is a small share
     of how far training moved them (``bench.distributed.compare``); a wrong shard slice, a
     missing reduction or per-shard statistics would not."""
     single, other = one_process_runs
     worker = os.path.join(os.path.dirname(__file__), "trainer_worker.py")
-    assert distributed.launch_local([str(tmp_path)], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S, program=(worker,)) == 0
-    for sync in SYNC_MODES:
-        multi = bench_distributed.load_record(str(tmp_path / f"{sync}.npz"))
-        assert (multi["processes"], multi["shards"], single["processes"]) == (2, 2, 1)
-        cmp = bench_distributed.compare(single, multi)
-        assert cmp["same_result"], (sync, cmp)
+    assert distributed.launch_local([str(tmp_path), "c", sync], 2, 1, timeout_s=TWO_PROCESS_TIMEOUT_S,
+                                    program=(worker,)) == 0
+    multi = bench_distributed.load_record(str(tmp_path / f"{sync}.npz"))
+    assert (multi["processes"], multi["shards"], single["processes"]) == (2, 2, 1)
+    cmp = bench_distributed.compare(single, multi)
+    assert cmp["same_result"], (sync, cmp)
     # the first epoch's bound tells random streams apart (what a wrong shard slice would give)
     tol = bench_distributed.TOLERANCE["first_epoch_rel_reward_diff"]
     assert bench_distributed.compare(single, other)["first_epoch_rel_reward_diff"] > 10 * tol
@@ -123,6 +126,7 @@ def test_work_items_split_round_robin_over_processes() -> None:
     assert sorted(sum(shares, [])) == items
 
 
+@pytest.mark.extended  # ~5 min (four relocation runs, two of them on two processes): make test-extended
 def test_a_two_process_relocation_checkpoint_resumes_on_one_or_two_processes(tmp_path) -> None:
     """Two processes train the first call of a relocation run and checkpoint (the coordinator
     writes the run folder); a copy resumes in one process, the original on two processes; both end

@@ -1,7 +1,7 @@
 """One process of the two-process trainer tests (tests/test_distributed.py): the suite's tiny
-trainer. ``OUT`` alone: native backend, both sync modes, each record written by the coordinator
-to OUT/SYNC.npz. ``OUT jax``: MJX, sync "gradients", every process writes OUT/jax_PID.npz (the
-test checks that the processes hold the same parameters)."""
+trainer. ``OUT c [SYNC]``: native backend, sync mode SYNC (default: every mode), each record
+written by the coordinator to OUT/SYNC.npz. ``OUT jax``: MJX, sync "gradients", every process
+writes OUT/jax_PID.npz (the test checks that the processes hold the same parameters)."""
 from __future__ import annotations
 
 import os
@@ -14,13 +14,14 @@ distributed.initialize()  # before any array: the CPU collectives are chosen at 
 mjx_chop.enable_compilation_cache()
 
 
-def main(out: str, impl: str = "c") -> int:
+def main(out: str, impl: str = "c", sync_mode: str | None = None) -> int:
     from mjx_chop.bench import distributed as bench_distributed
     from mjx_chop.control.ppo import SYNC_MODES
 
     ppo, tracking = bench_distributed.bench_config(tiny=True, impl=impl)
     lay = distributed.layout()
-    for sync in SYNC_MODES if impl == "c" else SYNC_MODES[:1]:
+    modes = SYNC_MODES[:1] if impl != "c" else (sync_mode,) if sync_mode else SYNC_MODES
+    for sync in modes:
         rec = bench_distributed.train(ppo, tracking, sync=sync)
         if impl != "c":
             bench_distributed.save_record(os.path.join(out, f"{impl}_{lay.process_id}.npz"), rec)

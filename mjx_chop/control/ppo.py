@@ -136,7 +136,7 @@ def cpu_budget(**changes: Any) -> PPOConfig:
     physical opening's search included): an imitation warm start on the grip's open-loop drive
     (258 noisy rollouts, 400 Adam steps: the policy starts at the drive's score), then 256 envs ×
     32 steps = 8192 samples per epoch, 96 epochs (0.79 M samples), 8 minibatches of 1024 per
-    pass, 4 passes; σ 0.3 → 0.1 in action units (0.015 → 0.005 rad of PD target before the env's
+    pass, 8 passes; σ 0.3 → 0.1 in action units (0.015 → 0.005 rad of PD target before the env's
     low-pass filter; held grips keep their sticks at 0.01 rad,
     experiments/results/grip_robustness.json). Chosen by measured learning on the standard grip
     with its physical hand reference (deterministic score 0.260 at zero action; notes of issue
@@ -148,9 +148,13 @@ def cpu_budget(**changes: Any) -> PPOConfig:
     σ → 0.1 ended at 0.382 and 0.394 (two random streams), curves rising to the end; σ → 0.2 at
     0.387 (96 epochs) and, over 104 epochs, 0.387 at epoch 96 then 0.333 (one maneuver's
     deterministic rollout fell to 0.23); σ 0.3 constant 0.339 (swinging 0.33–0.38). Without the
-    warm start 176 epochs reached 0.338."""
+    warm start 176 epochs reached 0.338. Passes over each epoch's samples (seed 0, same key): 4
+    passes ended at 0.382, 8 at 0.391 (0.383 already at epoch 64), 16 at 0.383 by epoch 64 for 15 %
+    more wall time than 8; 4 passes of 16 minibatches of 512 (the step count of 8 passes) 0.381
+    at epoch 88 — the reuse of the samples helps, not the number of steps. 8 passes cost 13 %
+    more wall time than 4 (physics dominates)."""
     base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8,
-                     minibatch_size=1024, updates_per_epoch=4, discount=0.95, gae_lambda=0.9,
+                     minibatch_size=1024, updates_per_epoch=8, discount=0.95, gae_lambda=0.9,
                      lr_policy=2e-4, lr_value=1e-3, kl_target=0.1, policy_warmup_epochs=2,
                      sigma_start=0.3, sigma_end=0.1, sigma_decay_steps=256 * 32 * 96, imitation_steps=400)
     return dataclasses.replace(base, **changes)

@@ -2,6 +2,8 @@
 style's default grip."""
 from __future__ import annotations
 
+import dataclasses
+import json
 from typing import Any
 
 import jax
@@ -45,10 +47,22 @@ def grips_from_ik(env: TrackingEnv, ik: GripIK, style: Style, xs: np.ndarray, ha
     return grips, jax.tree.map(np.asarray, result)
 
 
+# default_grip's results in this process, by (task config, style, hand reference, search) as JSON.
+_DEFAULT_GRIPS: dict[str, Grip] = {}
+
+
 def default_grip(env: TrackingEnv, style_name: str = "standard", hand_reference: str = "physical",
                  search: OpeningSearch = OpeningSearch(), progress: bool = False) -> Grip:
-    """The style's grip at its default x (the same arrays as a BO candidate at that x)."""
-    ik = GripIK(env.mj_model, env.info)
-    style = parse_style(style_name)
-    grips, _ = grips_from_ik(env, ik, style, np.asarray(ik.default_x(style))[None], hand_reference, search, progress)
-    return jax.tree.map(lambda a: a[0], grips)
+    """The style's grip at its default x (the same arrays as a BO candidate at that x).
+
+    Kept per process: it is a pure function of the task's config and the arguments (the env is
+    built from its config), and tracing the IK and the opening costs 20–40 s each time — the
+    benchmarks and the test suite ask for the same grip from many envs."""
+    key = json.dumps([env.config.to_dict(), style_name, hand_reference, dataclasses.asdict(search)], sort_keys=True)
+    if key not in _DEFAULT_GRIPS:
+        ik = GripIK(env.mj_model, env.info)
+        style = parse_style(style_name)
+        grips, _ = grips_from_ik(env, ik, style, np.asarray(ik.default_x(style))[None], hand_reference, search,
+                                 progress)
+        _DEFAULT_GRIPS[key] = jax.tree.map(lambda a: a[0], grips)
+    return _DEFAULT_GRIPS[key]
