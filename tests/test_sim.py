@@ -1,5 +1,7 @@
 """Simulation core on the reduced scene: MJX against native MuJoCo, grip hold, robustness,
-non-finite handling, determinism. One compiled rollout per backend is shared by the module."""
+non-finite handling, determinism. One compiled batched reset and one compiled rollout per backend
+are shared by the module: tracing MJX's reset or step costs ~12 s each time even when the
+persistent cache holds the compiled program."""
 from __future__ import annotations
 
 import jax
@@ -48,6 +50,12 @@ def rollouts(envs):
     return {impl: _rollout_fn(env) for impl, env in envs.items()}
 
 
+@pytest.fixture(scope="module")
+def resets(envs):
+    """jit(vmap(reset)) per backend: keys (BATCH,) → states."""
+    return {impl: jax.jit(jax.vmap(env.reset)) for impl, env in envs.items()}
+
+
 def _tips_world(m: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
     d = mujoco.MjData(m)
     d.qpos[:] = qpos
@@ -55,13 +63,12 @@ def _tips_world(m: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
     return np.array([d.site("stick1_tip").xpos, d.site("stick2_tip").xpos])
 
 
-def test_mjx_matches_native(envs, rollouts) -> None:
+def test_mjx_matches_native(envs, rollouts, resets) -> None:
     keys = jax.random.split(jax.random.key(0), BATCH)
     actions = 0.01 * jax.random.uniform(jax.random.key(1), (N_COMPARE, BATCH, envs["jax"].action_size), minval=-1, maxval=1)
     out = {}
     for impl in ("jax", "c"):
-        s0 = jax.jit(jax.vmap(envs[impl].reset))(keys)
-        _, (qpos, _, _) = rollouts[impl](s0, actions)
+        _, (qpos, _, _) = rollouts[impl](resets[impl](keys), actions)
         out[impl] = np.asarray(qpos)
     env = envs["jax"]
     hand = np.asarray(env.hand_qadr)
@@ -91,61 +98,62 @@ def test_grip_holds(envs, impl) -> None:
     assert np.all(drift < HOLD_TIP_BOUND)
 
 
-def test_random_actions_stay_finite() -> None:
-    """400 random-action control steps (4 s) at batch 16 (MJX-JAX): no NaN anywhere."""
-    env = ChopsticksEnv(EnvConfig(scene=reduced_config(), impl="jax"))
-    batch, steps = 16, 400
-    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(3), batch))
-
-    @jax.jit
-    def run(states, key):
-        def body(s, k):
-            return jax.vmap(env.step)(s, jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)), None
-
-        return jax.lax.scan(body, states, jax.random.split(key, steps))[0]
-
-    s = run(states, jax.random.key(4))
+def test_random_actions_stay_finite(envs, rollouts, resets) -> None:
+    """400 full-range random-action control steps (4 s) at batch 8 (MJX-JAX), as 16 calls of the
+    module's 25-step rollout: no NaN anywhere, and no step was discarded as unstable."""
+    env = envs["jax"]
+    s = resets["jax"](jax.random.split(jax.random.key(3), BATCH))
+    for k in jax.random.split(jax.random.key(4), 400 // N_COMPARE):
+        s, _ = rollouts["jax"](s, jax.random.uniform(k, (N_COMPARE, BATCH, env.action_size), minval=-1, maxval=1))
+        assert not np.any(np.asarray(s.metrics["unstable"]))
     assert np.all(np.isfinite(np.asarray(s.physics.qpos)))
     assert np.all(np.isfinite(np.asarray(s.physics.qvel)))
     assert np.all(np.isfinite(np.asarray(s.obs["state"])))
 
 
 @pytest.mark.parametrize("impl", ["jax", "c"])
-def test_nonfinite_state_is_done_not_propagated(envs, impl) -> None:
-    env = envs[impl]
-    s = jax.jit(env.reset)(jax.random.key(0))
-    bad_qvel = s.physics.qvel.at[3].set(jnp.nan)
+def test_nonfinite_state_is_done_not_propagated(envs, rollouts, resets, impl) -> None:
+    """Env 3 of the batch starts with a NaN speed: each of its steps is done, unstable, reward 0,
+    and discarded (its state stays the one before); the other envs step on unaffected."""
+    env, bad = envs[impl], 3
+    s = resets[impl](jax.random.split(jax.random.key(0), BATCH))
+    bad_qvel = s.physics.qvel.at[bad, 3].set(jnp.nan)
     physics = s.physics.replace(qvel=bad_qvel)
     if impl == "jax":
         physics = physics.replace(mjx_data=physics.mjx_data.replace(qvel=bad_qvel))
     s_bad = s.replace(physics=physics)
-    out = jax.jit(env.step)(s_bad, jnp.zeros(env.action_size))
-    assert float(out.done) == 1.0
-    assert float(out.metrics["unstable"]) == 1.0
-    assert float(out.reward) == 0.0
-    # the diverged step is discarded: the state stays what it was before the step
-    np.testing.assert_array_equal(np.asarray(out.physics.qpos), np.asarray(s_bad.physics.qpos))
+    out, (qpos, reward, done) = rollouts[impl](s_bad, jnp.zeros((N_COMPARE, BATCH, env.action_size)))
+    others = np.arange(BATCH) != bad
+    assert np.all(np.asarray(done)[:, bad] == 1.0) and np.all(np.asarray(reward)[:, bad] == 0.0)
+    assert float(out.metrics["unstable"][bad]) == 1.0
+    assert not np.any(np.asarray(done)[0, others]) and not np.any(np.asarray(out.metrics["unstable"])[others])
+    # the diverged steps are discarded: the state stays what it was before them
+    np.testing.assert_array_equal(np.asarray(qpos)[:, bad], np.broadcast_to(np.asarray(s_bad.physics.qpos)[bad],
+                                                                           np.asarray(qpos)[:, bad].shape))
+    assert np.all(np.isfinite(np.asarray(out.physics.qpos)[others]))
+    assert np.any(np.asarray(qpos)[-1, others] != np.asarray(s_bad.physics.qpos)[others])  # they moved
 
 
-def test_same_key_same_state_bitwise(envs, rollouts) -> None:
+def test_same_key_same_state_bitwise(envs, rollouts, resets) -> None:
     env = envs["jax"]
     keys = jax.random.split(jax.random.key(7), BATCH)
     actions = jax.random.uniform(jax.random.key(8), (N_COMPARE, BATCH, env.action_size), minval=-1, maxval=1)
     runs = []
     for _ in range(2):
-        s = jax.jit(jax.vmap(env.reset))(keys)
-        s, _ = rollouts["jax"](s, actions)
+        s, _ = rollouts["jax"](resets["jax"](keys), actions)
         runs.append(np.asarray(s.physics.qpos))
     np.testing.assert_array_equal(runs[0], runs[1])
-    other = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(9), BATCH))
-    assert not np.array_equal(np.asarray(other.physics.qpos), np.asarray(jax.jit(jax.vmap(env.reset))(keys).physics.qpos))
+    other = resets["jax"](jax.random.split(jax.random.key(9), BATCH))
+    assert not np.array_equal(np.asarray(other.physics.qpos), np.asarray(resets["jax"](keys).physics.qpos))
 
 
-def test_backends_share_observation_layout(envs) -> None:
-    sj = jax.jit(envs["jax"].reset)(jax.random.key(0))
-    sc = jax.jit(envs["c"].reset)(jax.random.key(0))
-    assert sj.obs["state"].shape == sc.obs["state"].shape == (envs["jax"].observation_size,)
-    np.testing.assert_allclose(np.asarray(sj.obs["state"]), np.asarray(sc.obs["state"]), atol=2e-3)
+def test_backends_share_observation_layout(envs, resets) -> None:
+    keys = jax.random.split(jax.random.key(0), BATCH)
+    sj, sc = resets["jax"](keys), resets["c"](keys)
+    assert sj.obs["state"].shape == sc.obs["state"].shape == (BATCH, envs["jax"].observation_size)
+    # one env's values (the batch's others start with other hand noise; where a fingertip starts
+    # pressed into a stick the two engines' touch readings differ by up to 0.09 at reset)
+    np.testing.assert_allclose(np.asarray(sj.obs["state"][0]), np.asarray(sc.obs["state"][0]), atol=2e-3)
 
 
 def test_unknown_impl_and_model_fields_on_native() -> None:
