@@ -161,6 +161,10 @@ def cpu_budget(**changes: Any) -> PPOConfig:
 
 
 BUDGETS: dict[str, Callable[..., PPOConfig]] = {"cpu": cpu_budget, "paper": paper_budget}
+# The cpu budget's passes per epoch before the grip task's 8: the relocation runs and the sweeps'
+# groups keep them, as their shipped results were measured with them (8 was measured on the grip
+# task's 256 envs only).
+EARLIER_CPU_PASSES = 4
 
 
 def budget(name: str, **changes: Any) -> PPOConfig:

@@ -27,7 +27,7 @@ import numpy as np
 
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop import distributed
-from mjx_chop.control.ppo import PPOConfig, cpu_budget, data_parallel, paper_budget
+from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, cpu_budget, data_parallel, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
                                          check_settled_grip, search_close_direction, search_drive_direction, curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len,
@@ -157,14 +157,13 @@ class RelocateRunConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan), σ 0.2 → 0.05 (action units of
         0.05 rad, before the 0.1 filter). σ 0.5 → 0.1 relocated as often (4 of 50, open loop 7) with
-        less reward per step (0.300 vs 0.313; notes of issue 12). 4 passes over each epoch's
-        samples: the relocation runs and sweeps were measured with them (the grip task's 8 were
-        chosen later, on the grip task only)."""
+        less reward per step (0.300 vs 0.313; notes of issue 12). ``EARLIER_CPU_PASSES`` passes
+        per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
-            changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05, "updates_per_epoch": 4,
+            changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05, "updates_per_epoch": EARLIER_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
             changes["num_epochs"] = self.num_epochs

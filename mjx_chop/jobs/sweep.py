@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 
 from mjx_chop import distributed
-from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
+from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, budget as ppo_budget, make_train
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, maneuver_scene
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.jobs.grips import HAND_REFERENCES, default_grip
@@ -156,9 +156,8 @@ class SweepConfig:
 
     def ppo(self) -> PPOConfig:
         """Each group's PPO settings: the budget's (relocate: the relocation run's) with
-        ``envs_per_group`` envs, minibatches of at most 256 and 4 passes per epoch at the cpu
-        budget (the shipped sweeps' settings; the grip budget's 8 passes were measured on 256
-        envs, not on a sweep's groups) and σ decayed over the group's own samples."""
+        ``envs_per_group`` envs, minibatches of at most 256 and ``EARLIER_CPU_PASSES`` passes per
+        epoch at the cpu budget, and σ decayed over the group's own samples."""
         base = ppo_budget(self.budget) if self.task == "grip" else self.relocation().ppo()
         envs = self.envs_per_group or (32 if self.budget == "cpu" else base.num_envs)
         epochs = self.num_epochs or base.num_epochs
@@ -170,7 +169,7 @@ class SweepConfig:
         while epochs % per_call:
             per_call -= 1
         decay = base.sigma_decay_steps if self.budget == "paper" else float(samples * epochs)
-        passes = 4 if self.budget == "cpu" else base.updates_per_epoch
+        passes = EARLIER_CPU_PASSES if self.budget == "cpu" else base.updates_per_epoch
         return dataclasses.replace(base, num_envs=envs, num_epochs=epochs, minibatch_size=minibatch,
                                    updates_per_epoch=passes, epochs_per_call=per_call, sigma_decay_steps=decay,
                                    hidden=self.hidden or base.hidden)
