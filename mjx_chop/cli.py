@@ -338,7 +338,7 @@ def cmd_grip_all(args: argparse.Namespace) -> int:
 def cmd_bench_train(args: argparse.Namespace) -> int:
     from mjx_chop.bench import train as bench_train
 
-    bench_train.run(args.impl, args.out, command=_command())
+    bench_train.run(args.impl, args.out, command=_command(), rounds=args.rounds)
     return 0
 
 
@@ -628,7 +628,9 @@ def build_parser() -> argparse.ArgumentParser:
     out = lambda default, text="JSON file": (("--out",), {"default": os.path.join(RESULTS_DIR, default), "help": text})  # noqa: E731
     seed = (("--seed",), {"type": _seed_arg, "default": 0, "help": "integer seed"})
     _simple(sub, "bench-train", "trainer samples/s vs raw env steps/s at the same batch", cmd_bench_train,
-            (("--impl",), {"default": "c", "help": "comma list of backends"}), out("bench_train.json"))
+            (("--impl",), {"default": "c", "help": "comma list of backends"}),
+            (("--rounds",), {"type": int, "default": 3, "help": "interleaved timing rounds; each rate is its median round"}),
+            out("bench_train.json"))
     _simple(sub, "bench-robustness", "share of held grips that keep the sticks vs PD-target noise σ", cmd_bench_robustness,
             (("--envs",), {"type": int, "default": 64, "help": "sims per setting and σ"}), out("grip_robustness.json"))
     _simple(sub, "tracking-learns", "train the tracking PPO on the standard grip; trained vs zero-action score",

@@ -42,6 +42,7 @@ def test_models_json(capsys) -> None:
         (["grip", "standard", "--impl", "jax"], "noslip_iterations=10 cannot be honoured by impl 'jax'"),
         (["tracking-learns", "--seed", "one"], "--seed='one' is not an integer"),
         (["bench-robustness", "--envs", "0"], "--envs=0 must be ≥ 1"),
+        (["bench-train", "--rounds", "0"], "rounds=0 must be ≥ 1"),
         (["poses", "--hand", "long", "--out", "/tmp/poses_long"], "must be a .png file"),
         (["sweep", "--param", "stiffness", "--values", "[1]"], "unknown sweep parameter 'stiffness'"),
         (["sweep", "--param", "solimp", "--values", "[[0.85, 1.2, 0.001]]"], "solimp value [0.85, 1.2, 0.001] is out of range"),
