@@ -750,6 +750,11 @@ def _strip_processes(argv: Sequence[str]) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    # Progress lines of long runs reach a log file or a pipe (| tee) as they are printed, not in
+    # blocks when Python's buffer fills.
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(line_buffering=True)
     try:
         from mjx_chop import distributed
 

@@ -61,3 +61,12 @@ def test_bad_input_exits_2(argv, message) -> None:
     assert proc.returncode == 2
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_output_is_line_buffered_into_a_pipe() -> None:
+    """Long runs' progress lines must reach a log file or ``| tee`` as they are printed (Python
+    block-buffers a redirected stdout: a sweep logged nothing for its first 10 minutes)."""
+    code = "import sys\nfrom mjx_chop.cli import main\nmain(['styles'])\nprint('buffering', sys.stdout.line_buffering, sys.stderr.line_buffering)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "buffering True True"
