@@ -70,3 +70,5 @@ def enable_compilation_cache(path: str | None = None) -> str:
 
 
 __version__ = "0.1.0"
+
+from mjx_chop import io as _io  # noqa: E402,F401  (records the checkout's commit now: io.CODE_AT_IMPORT)

@@ -42,16 +42,11 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
-    """Where a result came from: git commit (and whether the tree had uncommitted changes), the
-    command, the config, package versions, the device, the CPU model and the time (UTC)."""
-    import datetime
-    import platform
+def _code_state() -> dict[str, Any]:
+    """The checkout's git commit and whether tracked files other than results had uncommitted
+    changes (a chain of benches rewrites experiments/results/ as it goes; that is not a change to
+    the code that ran); "" / False outside a git checkout."""
     import subprocess
-    import sys
-
-    import jax
-    import mujoco
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -61,11 +56,29 @@ def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
         except (OSError, subprocess.SubprocessError):
             return ""
 
+    return {"commit": git("rev-parse", "HEAD"),
+            "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!experiments/results"))}
+
+
+# Read once, when the package is first imported: the code a process runs is the code it loaded
+# then, and a long run that asked git at its end (or after minutes of setup) recorded the commit
+# of whatever had been committed meanwhile.
+CODE_AT_IMPORT = _code_state()
+
+
+def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
+    """Where a result came from: git commit (and whether the tree had uncommitted changes) of the
+    code this process imported (``CODE_AT_IMPORT``), the command, the config, package versions,
+    the device, the CPU model and the time (UTC)."""
+    import datetime
+    import platform
+    import sys
+
+    import jax
+    import mujoco
+
     return {
-        "commit": git("rev-parse", "HEAD"),
-        # uncommitted changes to tracked files other than results (a chain of benches rewrites
-        # experiments/results/ as it goes; that is not a change to the code that ran)
-        "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!experiments/results")),
+        **CODE_AT_IMPORT,
         "command": command or " ".join(sys.argv),
         "config": config,
         "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "jax": jax.__version__},

@@ -121,3 +121,19 @@ def test_relocation_sweep_result_matches_todays_config(param: str) -> None:
     assert recorded["sweep"]["relocate"] == _plain(cfg.relocation().to_dict())
     assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
     assert recorded["tracking"] == _plain(cfg.relocation().env.to_dict())
+
+
+def test_provenance_names_the_code_imported_at_start(monkeypatch) -> None:
+    """A result's commit is the code the process loaded, read once at import: a run that asks git
+    when it writes (minutes or hours later) names whatever was committed meanwhile."""
+    import subprocess
+
+    from mjx_chop import io
+
+    def no_git(*args, **kwargs):
+        raise AssertionError("provenance() ran git again instead of using CODE_AT_IMPORT")
+
+    monkeypatch.setattr(subprocess, "run", no_git)
+    record = io.provenance("x")
+    assert record["commit"] == io.CODE_AT_IMPORT["commit"] and record["git_dirty"] == io.CODE_AT_IMPORT["git_dirty"]
+    assert len(record["commit"]) in (0, 40)  # a full hash, or "" outside a git checkout

@@ -414,7 +414,7 @@ def run_sweep(config: SweepConfig, out_dir: str, results_dir: str | None = None,
     distributed.barrier("sweep: config read")
     if lay.is_coordinator:
         write_json(record, cfg_path)
-    origin = provenance(command, record)  # taken now: the code that runs is the code at start
+    origin = provenance(command, record)
     relocating = config.task == "relocate"
     setup_wall = 0.0
     if relocating:
