@@ -71,4 +71,6 @@ def enable_compilation_cache(path: str | None = None) -> str:
 
 __version__ = "0.1.0"
 
-from mjx_chop import io as _io  # noqa: E402,F401  (records the checkout's commit now: io.CODE_AT_IMPORT)
+import importlib  # noqa: E402
+
+importlib.import_module("mjx_chop.io")  # records the checkout's commit now (io.CODE_AT_IMPORT)
