@@ -468,8 +468,8 @@ def test_ik_on_the_best_scored_candidates_picks_what_checking_all_picks(planner,
     chosen = {}
     for name, p in (("some", planner), ("every", every)):
         sel = jax.jit(jax.vmap(p.select, in_axes=(None, 0)))(p.params, q)
-        chosen[name] = (np.asarray(sel["chosen"]), np.asarray(jnp.any(sel["usable"], axis=-1)),
-                        int(np.sum(np.asarray(sel["grasp_ok"] | sel["final_ok"]))))
+        chosen[name] = (np.asarray(sel.chosen), np.asarray(jnp.any(sel.usable, axis=-1)),
+                        int(np.sum(np.asarray(sel.candidates.grasp_ok | sel.candidates.final_ok))))
     assert planner.config.reach_candidates < 4 * planner.config.top_k
     found = chosen["some"][1]
     assert found.sum() >= 10  # most of these queries have a usable grasp among the checked ones
@@ -487,7 +487,7 @@ def test_without_the_pregrasp_the_approach_ends_at_the_grasp(planner, start) -> 
     sel = {flag: jax.jit(Planner(planner.geom, planner.frame, *planner.params,
                                  dataclasses.replace(planner.config, pregrasp=flag)).select)(planner.params, query)
            for flag in (True, False)}
-    np.testing.assert_allclose(sel[False]["ends"][0], sel[False]["grasp_pos"], atol=1e-7)
-    offset = np.asarray(sel[True]["ends"][0] - sel[True]["grasp_pos"])
+    np.testing.assert_allclose(sel[False].ends[0], sel[False].grasp_pos, atol=1e-7)
+    offset = np.asarray(sel[True].ends[0] - sel[True].grasp_pos)
     assert 1e-3 < np.linalg.norm(offset) < 0.03 and offset[2] >= 0.0, offset
-    np.testing.assert_array_equal(sel[True]["grasp_pos"], sel[False]["grasp_pos"])
+    np.testing.assert_array_equal(sel[True].grasp_pos, sel[False].grasp_pos)

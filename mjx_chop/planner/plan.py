@@ -153,6 +153,66 @@ class Trajectory(NamedTuple):
     n_steps: jax.Array  # () int32
 
 
+class GraspCandidates(NamedTuple):
+    """Stage 1's ranked grasp configurations in the world (k·S of them: the top-k bins of the
+    configuration network, S sampled copies each)."""
+
+    bins: jax.Array  # (k,) configuration-network bins
+    p_config: jax.Array  # (k,) its probabilities
+    p_reach: jax.Array  # (k,) reachability-network probabilities
+    continuity: jax.Array  # (k,) closeness to the current grip
+    score: jax.Array  # (k·S,) ranking score
+    pos: jax.Array  # (k·S, 3) m lower-stick position at the grasp
+    quat: jax.Array  # (k·S, 4) its orientation
+    phi_touch: jax.Array  # (k·S,) rad opening at which both tips touch the object
+    phi_grasp: jax.Array  # (k·S,) rad opening while holding it (pressed)
+    grasp_ok: jax.Array  # (k·S,) bool: grasp pose reachable along the approach and collision-free
+    final_ok: jax.Array  # (k·S,) bool: final pose reachable and collision-free
+
+
+class Swing(NamedTuple):
+    """A throw's swing (``Planner.swing``); zeros (and the relocation's end pose) for a placement."""
+
+    pivot: jax.Array  # (3,) m
+    axis: jax.Array  # (3,) unit rotation axis
+    omega: jax.Array  # () rad/s at the release
+    angle: jax.Array  # () rad swept
+    swing_s: jax.Array  # () s
+    release_pos: jax.Array  # (3,) m lower stick at the release
+    windup_pos: jax.Array  # (3,) m lower stick where the swing starts
+    windup_quat: jax.Array  # (4,) its orientation
+
+
+class Selection(NamedTuple):
+    """Stage 1's output (``Planner.select``): the chosen grasp, the throw or placement, and the
+    two path problems (leading axis 2: approach, relocate) that stage 2 solves."""
+
+    candidates: GraspCandidates
+    usable: jax.Array  # (k·S,) bool: grasp_ok and (final_ok or a throw)
+    chosen: jax.Array  # () index into the candidates
+    grasp_pos: jax.Array  # (3,) m
+    grasp_quat: jax.Array  # (4,)
+    pregrasp_pos: jax.Array  # (3,) m where the approach ends (object centred between the open tips)
+    approach_obstacles: Any  # Obstacles of the approach (the object's core added with the pre-grasp)
+    phi_grasp: jax.Array  # () rad
+    phi_touch: jax.Array  # () rad
+    phi_open: jax.Array  # () rad opening at the pre-grasp
+    obj_in_stick: jax.Array  # (3,) m object CoM in the grasp frame
+    release_com: jax.Array  # (3,) m object CoM at the release (the target when placing)
+    release_vel: jax.Array  # (3,) m/s
+    flight: jax.Array  # () s of ballistic flight (0 when placing)
+    swing: Swing
+    relocate_end: jax.Array  # (3,) m lower stick at the relocation's end
+    relocate_quat: jax.Array  # (4,)
+    starts: jax.Array  # (2, 3) m path starts
+    ends: jax.Array  # (2, 3) m path ends
+    q_starts: jax.Array  # (2, 4)
+    q_ends: jax.Array  # (2, 4)
+    offsets: jax.Array  # (2, 5, 3) m carried points in the stick frame
+    radii: jax.Array  # (2, 5) m their radii against obstacles
+    table_radii: jax.Array  # (2, 5) m and against the table
+
+
 class PlanResult(NamedTuple):
     trajectory: Trajectory
     status: jax.Array  # () int32 index into STATUS
@@ -235,7 +295,7 @@ class Planner:
         better = grasp_cost(refined, shape, self.geom) <= grasp_cost(euler, shape, self.geom)
         return jnp.where(better & jnp.all(jnp.isfinite(refined)), refined, euler)
 
-    def grasp_candidates(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
+    def grasp_candidates(self, params, query: PlanQuery, throw: bool = False) -> GraspCandidates:
         """Top-k configurations in the world with their scores and IK checks."""
         cfg = self.config
         config_params, reach_params = params
@@ -304,9 +364,9 @@ class Planner:
         free = (jnp.min(clearance(at_grasp, query.obstacles, r_stick), axis=-1) > 0) & \
             ((jnp.min(clearance(at_target, query.obstacles, r_stick), axis=-1) > 0) | throw)
         grasp_ok = grasp_ok & valid & free
-        return {"bins": bins, "p_config": p_config, "p_reach": p_reach, "continuity": continuity, "score": score,
-                "pos": pos, "quat": quat, "phi_touch": phi_touch, "phi_grasp": phi_grasp, "grasp_ok": grasp_ok,
-                "final_ok": final_ok}
+        return GraspCandidates(bins=bins, p_config=p_config, p_reach=p_reach, continuity=continuity, score=score,
+                               pos=pos, quat=quat, phi_touch=phi_touch, phi_grasp=phi_grasp, grasp_ok=grasp_ok,
+                               final_ok=final_ok)
 
     def _release_state(self, query: PlanQuery, grasp_pos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Throw: release CoM position, release velocity (45° launch), flight time."""
@@ -321,7 +381,7 @@ class Planner:
         return release, velocity, flight
 
     def swing(self, release_pos: jax.Array, release_quat: jax.Array, release_com: jax.Array,
-              release_vel: jax.Array) -> dict[str, jax.Array]:
+              release_vel: jax.Array) -> Swing:
         """Throw swing (paper §7.2.2: move to the release position, then rotate to reach the release
         velocity): a rotation of the sticks about a fixed pivot with constant angular acceleration
         from rest, ending at the release pose (lower stick at ``release_pos`` / ``release_quat``,
@@ -345,9 +405,8 @@ class Planner:
         swing_s = jnp.ceil(2.0 * cfg.throw_swing_angle / jnp.maximum(omega, 1e-6) / cfg.dt) * cfg.dt
         angle = 0.5 * omega * swing_s  # constant angular acceleration omega / swing_s from rest
         back = rot_axis_angle(axis, -angle)
-        return {"pivot": pivot, "axis": axis, "omega": omega, "angle": angle, "swing_s": swing_s,
-                "release_pos": release_pos, "windup_pos": pivot + back @ (release_pos - pivot),
-                "windup_quat": quat_mul(mat_to_quat(back), release_quat)}
+        return Swing(pivot=pivot, axis=axis, omega=omega, angle=angle, swing_s=swing_s, release_pos=release_pos,
+                     windup_pos=pivot + back @ (release_pos - pivot), windup_quat=quat_mul(mat_to_quat(back), release_quat))
 
     def _opening_progress(self, local: jax.Array, approach_s: jax.Array) -> jax.Array:
         """(L,) in [0, 1]: how far the sticks have opened at ``local`` s into an approach of
@@ -359,14 +418,14 @@ class Planner:
         begin = jnp.maximum(end - cfg.open_s, 0.0)
         return jnp.clip((local - begin) / jnp.maximum(end - begin, 1e-9), 0.0, 1.0)
 
-    def select(self, params, query: PlanQuery, throw: bool = False) -> dict[str, jax.Array]:
+    def select(self, params, query: PlanQuery, throw: bool = False) -> Selection:
         """Stage 1: grasp selection and the two path problems (approach, relocate)."""
         cfg = self.config
         cand = self.grasp_candidates(params, query, throw)
-        usable = cand["grasp_ok"] & (cand["final_ok"] | throw)
-        chosen = jnp.argmax(jnp.where(usable, cand["score"], -jnp.inf))
-        grasp_pos, grasp_quat = cand["pos"][chosen], cand["quat"][chosen]
-        phi_grasp, phi_touch = cand["phi_grasp"][chosen], cand["phi_touch"][chosen]
+        usable = cand.grasp_ok & (cand.final_ok | throw)
+        chosen = jnp.argmax(jnp.where(usable, cand.score, -jnp.inf))
+        grasp_pos, grasp_quat = cand.pos[chosen], cand.quat[chosen]
+        phi_grasp, phi_touch = cand.phi_grasp[chosen], cand.phi_touch[chosen]
         phi_open = phi_touch + cfg.open_extra
         obj_in_stick = quat_to_mat(grasp_quat).T @ (query.object_pos - grasp_pos)  # CoM in the grasp frame
         # The approach ends at the pre-grasp: the object (about) centred between the open tips, so neither
@@ -386,15 +445,14 @@ class Planner:
             release_com, release_vel, flight = self._release_state(query, grasp_pos)
             release_stick = grasp_pos + (release_com - query.object_pos)  # grasp orientation at the release
             swing = self.swing(release_stick, grasp_quat, release_com, release_vel)
-            relocate_end, relocate_quat = swing["windup_pos"], swing["windup_quat"]
+            relocate_end, relocate_quat = swing.windup_pos, swing.windup_quat
         else:
             release_vel, flight = jnp.zeros(3), jnp.zeros(())
             release_com = query.target_pos
             relocate_end = grasp_pos + (query.target_pos - query.object_pos)
             relocate_quat = grasp_quat
-            swing = {"pivot": jnp.zeros(3), "axis": jnp.zeros(3), "omega": jnp.zeros(()), "angle": jnp.zeros(()),
-                     "swing_s": jnp.zeros(()), "release_pos": relocate_end, "windup_pos": relocate_end,
-                     "windup_quat": grasp_quat}
+            swing = Swing(pivot=jnp.zeros(3), axis=jnp.zeros(3), omega=jnp.zeros(()), angle=jnp.zeros(()),
+                          swing_s=jnp.zeros(()), release_pos=relocate_end, windup_pos=relocate_end, windup_quat=grasp_quat)
 
         # Paths: approach (sticks open, table + other objects) and relocate (object carried), vmapped.
         r_stick = self.geom.stick_radius
@@ -416,14 +474,14 @@ class Planner:
         q_starts = jnp.stack([query.stick_quat, grasp_quat])
         q_ends = jnp.stack([grasp_quat, relocate_quat])
 
-        return {**cand, "usable": usable, "chosen": chosen, "grasp_pos": grasp_pos, "grasp_quat": grasp_quat,
-                "pregrasp_pos": pregrasp_pos, "approach_obstacles": approach_obstacles,
-                "phi_grasp": phi_grasp, "phi_touch": phi_touch, "phi_open": phi_open, "obj_in_stick": obj_in_stick,
-                "release_com": release_com, "release_vel": release_vel, "flight": flight, "swing": swing,
-                "relocate_end": relocate_end, "relocate_quat": relocate_quat, "starts": starts, "ends": ends,
-                "q_starts": q_starts, "q_ends": q_ends, "offsets": offsets, "radii": radii, "table_radii": table_radii}
+        return Selection(candidates=cand, usable=usable, chosen=chosen, grasp_pos=grasp_pos, grasp_quat=grasp_quat,
+                         pregrasp_pos=pregrasp_pos, approach_obstacles=approach_obstacles, phi_grasp=phi_grasp,
+                         phi_touch=phi_touch, phi_open=phi_open, obj_in_stick=obj_in_stick, release_com=release_com,
+                         release_vel=release_vel, flight=flight, swing=swing, relocate_end=relocate_end,
+                         relocate_quat=relocate_quat, starts=starts, ends=ends, q_starts=q_starts, q_ends=q_ends,
+                         offsets=offsets, radii=radii, table_radii=table_radii)
 
-    def optimize_paths(self, sel: dict[str, jax.Array], query: PlanQuery, key: jax.Array):
+    def optimize_paths(self, sel: Selection, query: PlanQuery, key: jax.Array):
         """Stage 2: both Bézier paths (PathResult with a leading axis of 2: approach, relocate), each
         against its own obstacles (not vmapped together: the approach has one sphere more, and a
         sphere costs more than the rest of a path's cost)."""
@@ -438,21 +496,21 @@ class Planner:
         lifts = jnp.array([0.0, cfg.relocate_lift])
         soft = jnp.zeros((2, 5), bool).at[1, 4].set(True)  # the carried object vs the table
         keys = jax.random.split(key, 2)
-        paths = [one_path(keys[i], sel["starts"][i], sel["ends"][i], sel["q_starts"][i], sel["q_ends"][i],
-                          sel["offsets"][i], sel["radii"][i], lifts[i], soft[i], sel["table_radii"][i], obstacles)
-                 for i, obstacles in enumerate((sel["approach_obstacles"], query.obstacles))]
+        paths = [one_path(keys[i], sel.starts[i], sel.ends[i], sel.q_starts[i], sel.q_ends[i],
+                          sel.offsets[i], sel.radii[i], lifts[i], soft[i], sel.table_radii[i], obstacles)
+                 for i, obstacles in enumerate((sel.approach_obstacles, query.obstacles))]
         return jax.tree.map(lambda *a: jnp.stack(a), *paths)
 
-    def assemble(self, sel: dict[str, jax.Array], paths, query: PlanQuery, throw: bool = False) -> PlanResult:
+    def assemble(self, sel: Selection, paths, query: PlanQuery, throw: bool = False) -> PlanResult:
         """Stage 3: the 100 Hz trajectory, the object, contacts and the arm IK along it."""
         cfg = self.config
-        cand, usable, chosen = sel, sel["usable"], sel["chosen"]
-        grasp_pos, grasp_quat = sel["grasp_pos"], sel["grasp_quat"]
-        phi_grasp, phi_open, obj_in_stick = sel["phi_grasp"], sel["phi_open"], sel["obj_in_stick"]
-        release_com, release_vel, flight = sel["release_com"], sel["release_vel"], sel["flight"]
-        swing = sel["swing"]
-        swing_s = swing["swing_s"]
-        relocate_end = sel["relocate_end"]
+        cand, usable, chosen = sel.candidates, sel.usable, sel.chosen
+        grasp_pos, grasp_quat = sel.grasp_pos, sel.grasp_quat
+        phi_grasp, phi_open, obj_in_stick = sel.phi_grasp, sel.phi_open, sel.obj_in_stick
+        release_com, release_vel, flight = sel.release_com, sel.release_vel, sel.flight
+        swing = sel.swing
+        swing_s = swing.swing_s
+        relocate_end = sel.relocate_end
         lengths = paths.length
         approach_s = jnp.maximum(lengths[0] / cfg.speed, cfg.min_phase_s)
         if cfg.max_turn_rate is not None:
@@ -480,13 +538,13 @@ class Planner:
         q_app = quat_slerp(jnp.broadcast_to(query.stick_quat, (cfg.max_steps, 4)),
                            jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4)), u)
         q_grasp = jnp.broadcast_to(grasp_quat, (cfg.max_steps, 4))
-        q_rel = quat_slerp(q_grasp, jnp.broadcast_to(sel["relocate_quat"], (cfg.max_steps, 4)), u)
+        q_rel = quat_slerp(q_grasp, jnp.broadcast_to(sel.relocate_quat, (cfg.max_steps, 4)), u)
         if throw:
             # Rotation about the pivot, angle θ(t) − angle with θ = ½ α t² (0 at the release).
-            spin = swing["omega"] / jnp.maximum(swing_s, 1e-9)  # α, rad/s²
-            turn = jax.vmap(rot_axis_angle, in_axes=(None, 0))(swing["axis"], 0.5 * spin * local ** 2 - swing["angle"])
-            release_stick = swing["release_pos"]
-            pos_throw = swing["pivot"] + jnp.einsum("lij,j->li", turn, release_stick - swing["pivot"])
+            spin = swing.omega / jnp.maximum(swing_s, 1e-9)  # α, rad/s²
+            turn = jax.vmap(rot_axis_angle, in_axes=(None, 0))(swing.axis, 0.5 * spin * local ** 2 - swing.angle)
+            release_stick = swing.release_pos
+            pos_throw = swing.pivot + jnp.einsum("lij,j->li", turn, release_stick - swing.pivot)
             q_throw = quat_mul(mat_to_quat(turn), q_grasp)
         else:
             pos_throw = jnp.broadcast_to(relocate_end, (cfg.max_steps, 3))
@@ -494,7 +552,7 @@ class Planner:
             release_stick = relocate_end
         by_phase = lambda a, b, c, d, e: jnp.select(  # noqa: E731
             [phase[:, None] == 0, phase[:, None] == 1, phase[:, None] == 2, phase[:, None] == 3], [a, b, c, d], e)
-        closing = sel["pregrasp_pos"] + (grasp_pos - sel["pregrasp_pos"]) * _smooth(u)[:, None]  # with φ
+        closing = sel.pregrasp_pos + (grasp_pos - sel.pregrasp_pos) * _smooth(u)[:, None]  # with φ
         lower_pos = by_phase(pos_app, closing, pos_rel, pos_throw,
                         jnp.broadcast_to(release_stick, pos_app.shape))
         lower_quat = by_phase(q_app, q_grasp, q_rel, q_throw, q_grasp)
@@ -513,8 +571,8 @@ class Planner:
             flying = release_com + release_vel * tf + 0.5 * jnp.array([0.0, 0.0, -GRAVITY]) * tf ** 2
             fly_vel = jnp.where(local[:, None] < flight, release_vel + jnp.array([0.0, 0.0, -GRAVITY]) * tf, 0.0)
             after = flying
-            omega_t = spin * local[:, None] * swing["axis"]  # (L, 3) rad/s
-            throw_vel = jnp.cross(omega_t, carried - swing["pivot"])
+            omega_t = spin * local[:, None] * swing.axis  # (L, 3) rad/s
+            throw_vel = jnp.cross(omega_t, carried - swing.pivot)
         else:
             after = jnp.broadcast_to(query.target_pos, (cfg.max_steps, 3))
             fly_vel = jnp.zeros((cfg.max_steps, 3))
@@ -551,7 +609,7 @@ class Planner:
         all_reach = jnp.all(arm_ok | ~valid)
         finite = jnp.all(jnp.isfinite(stick_pos)) & jnp.all(jnp.isfinite(arm_q)) & jnp.all(jnp.isfinite(lengths))
         status = jnp.select(
-            [~jnp.any(cand["grasp_ok"]), ~jnp.any(usable), n_steps > cfg.max_steps, ~finite, ~all_reach,
+            [~jnp.any(cand.grasp_ok), ~jnp.any(usable), n_steps > cfg.max_steps, ~finite, ~all_reach,
              jnp.any(paths.min_clearance < 0.0)],
             [STATUS_CODE[s] for s in ("no reachable grasp", "target unreachable", "trajectory too long",
                                       "non-finite result", "path leaves the arm's reach", "path collides")],
@@ -560,8 +618,8 @@ class Planner:
                           phi=phi, object_pos=object_pos, object_quat=object_quat, object_vel=object_vel,
                           phase=phase.astype(jnp.int32), contact=contact, n_steps=jnp.minimum(n_steps, cfg.max_steps))
         stick_clear = paths.min_clearance
-        return PlanResult(trajectory=traj, status=status, candidate_bins=cand["bins"], p_config=cand["p_config"],
-                          p_reach=cand["p_reach"], continuity=cand["continuity"], ik_ok=usable, chosen=chosen,
+        return PlanResult(trajectory=traj, status=status, candidate_bins=cand.bins, p_config=cand.p_config,
+                          p_reach=cand.p_reach, continuity=cand.continuity, ik_ok=usable, chosen=chosen,
                           durations=durations, path_length=lengths, path_clearance=stick_clear,
                           release_velocity=release_vel)
 
