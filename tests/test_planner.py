@@ -490,4 +490,7 @@ def test_without_the_pregrasp_the_approach_ends_at_the_grasp(planner, start) -> 
     np.testing.assert_allclose(sel[False].ends[0], sel[False].grasp_pos, atol=1e-7)
     offset = np.asarray(sel[True].ends[0] - sel[True].grasp_pos)
     assert 1e-3 < np.linalg.norm(offset) < 0.03 and offset[2] >= 0.0, offset
-    np.testing.assert_array_equal(sel[True].grasp_pos, sel[False].grasp_pos)
+    # the same grasp either way: the two flags compile two programs, whose fusions may round the
+    # network-scored candidates differently (2e-7 m seen), far below the pre-grasp's offset
+    assert int(sel[True].chosen) == int(sel[False].chosen)
+    np.testing.assert_allclose(sel[True].grasp_pos, sel[False].grasp_pos, atol=1e-6)
