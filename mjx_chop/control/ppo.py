@@ -156,7 +156,8 @@ def cpu_budget(**changes: Any) -> PPOConfig:
     AMD EPYC, 6.6–8 s per epoch): σ 0.15 → 0.05 over 48 epochs stayed flat (0.347–0.349 from a
     start of 0.352: too little exploration); σ 0.3 → 0.1 over 64 epochs ended at 0.375 (1.44 ×);
     256 × 16 steps per epoch (4096 samples, 3.75 s per epoch) ended at 0.370 (1.42 ×) after 390 s,
-    the same score per wall-second as 256 × 32."""
+    the same score per wall-second as 256 × 32; with 16 passes it was less stable (one maneuver
+    fell to 0.22 at epochs 24–32) and lower (0.354 at epoch 56 vs 0.362)."""
     base = PPOConfig(num_envs=256, unroll_length=32, num_epochs=96, epochs_per_call=8,
                      minibatch_size=1024, updates_per_epoch=8, discount=0.95, gae_lambda=0.9,
                      lr_policy=2e-4, lr_value=1e-3, kl_target=0.1, policy_warmup_epochs=2,
