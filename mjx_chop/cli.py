@@ -9,7 +9,7 @@ import time
 from collections.abc import Sequence
 
 from mjx_chop.errors import ConfigError, unknown
-from mjx_chop.io import provenance, write_json
+from mjx_chop.io import atomic_write_text, provenance, write_json
 
 MODELS_DIR = "models"
 RESULTS_DIR = os.path.join("experiments", "results")
@@ -210,14 +210,23 @@ def cmd_poses(args: argparse.Namespace) -> int:
                           "it with the same stem)")
     ik, (spec_red, m_red), m_full = _grip_ik(args.hand)
     styles = enumerate_styles(len(ik.fingers))
-    images, records, n_held = P.check_styles(ik, spec_red, m_red, m_full, styles, args.hold, args.search,
-                                             log=lambda line: print(line, flush=True))
+    table: list[str] = []
+
+    def log(line: str) -> None:
+        table.append(line)
+        print(line, flush=True)
+
+    images, records, n_held = P.check_styles(ik, spec_red, m_red, m_full, styles, args.hold, args.search, log=log)
     out = save_png(P.contact_sheet(images, columns=3), args.out)
+    stem = os.path.splitext(out)[0]
+    origin = provenance(_command())
     write_json({"hand": args.hand, "hold_seconds": args.hold, "hold_bound_m": P.HOLD_BOUND, "poses": records,
-                "provenance": provenance(_command())},
-               os.path.splitext(out)[0] + ".json")
-    print(f"{n_held} of {len(styles)} styles hold their sticks for {args.hold:g} s (default x or the hold search)")
-    print(f"wrote {out}")
+                "provenance": origin}, stem + ".json")
+    summary = f"{n_held} of {len(styles)} styles hold their sticks for {args.hold:g} s (default x or the hold search)"
+    atomic_write_text(stem + ".txt", "\n".join(table + [summary, f"(written by `{origin['command']}` at "
+                                                          f"{origin['commit'][:7]}{'+dirty' if origin['git_dirty'] else ''})", ""]))
+    print(summary)
+    print(f"wrote {out}, {stem}.json, {stem}.txt")
     return 0
 
 
