@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 import mjx_chop  # noqa: F401  (XLA CPU flags before jax starts)
@@ -22,7 +23,7 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, smooth, solver
 
-from mjx_chop.io import provenance, write_json
+from mjx_chop.io import atomic_write_text, provenance, write_json
 from mjx_chop.scene import SceneConfig, build
 
 REPEAT = 10  # stage applications per timed call (amortizes dispatch)
@@ -78,6 +79,12 @@ def main() -> None:
     ap.add_argument("--contact-set", default="all", choices=("all", "tips"))
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "mjx_cost_breakdown.json"))
     args = ap.parse_args()
+    lines: list[str] = []
+
+    def say(line: str, flush: bool = True) -> None:
+        lines.append(line)
+        print(line, flush=flush)
+
     mj_model, _ = build(SceneConfig(contact_set=args.contact_set))
     key = mj_model.key("grip")
     d_native = mujoco.MjData(mj_model)
@@ -105,27 +112,31 @@ def main() -> None:
     pairs = int(mj_model.npair)
     efc_rows = int(d._impl.efc_J.shape[0]) if hasattr(d, "_impl") else -1
     active = int(d_native.ncon)
-    print(f"scene: nq {mj_model.nq}, nv {mj_model.nv}, contact pairs {pairs} (MJX evaluates all, every step), "
+    say(f"scene: nq {mj_model.nq}, nv {mj_model.nv}, contact pairs {pairs} (MJX evaluates all, every step), "
           f"native active contacts {active}, native constraint rows {d_native.nefc}, MJX constraint rows {efc_rows}")
-    print(f"native mj_step: {1e6 * native_step_s:.0f} µs per physics step (1 thread); stage timers (µs): "
+    say(f"native mj_step: {1e6 * native_step_s:.0f} µs per physics step (1 thread); stage timers (µs): "
           + ", ".join(f"{k.lower()} {v:.0f}" for k, v in native_stage_us.items()))
     rows = {}
     for name, f in stage_functions().items():
         per_app, compile_s = time_stage(f, m, d_batch)
         per_env_us = 1e6 * per_app / args.batch
         rows[name] = {"us_per_env_step": per_env_us, "compile_s": compile_s}
-        print(f"  {name:<58} {per_env_us:>9.0f} µs per env per physics step  (compile {compile_s:.1f} s)", flush=True)
+        say(f"  {name:<58} {per_env_us:>9.0f} µs per env per physics step  (compile {compile_s:.1f} s)", flush=True)
     whole = rows["whole mjx.step"]["us_per_env_step"]
     parts = sum(v["us_per_env_step"] for k, v in rows.items() if k != "whole mjx.step" and "warm-started" not in k)
-    print(f"MJX whole step {whole:.0f} µs vs native {1e6 * native_step_s:.0f} µs per env: native / MJX = "
+    say(f"MJX whole step {whole:.0f} µs vs native {1e6 * native_step_s:.0f} µs per env: native / MJX = "
           f"{1e6 * native_step_s / whole:.3f} on one thread (stages alone sum to {parts:.0f} µs)")
+    origin = provenance(" ".join(sys.argv), vars(args))
     write_json({"batch": args.batch, "contact_set": args.contact_set, "nq": mj_model.nq, "nv": mj_model.nv,
                 "contact_pairs": pairs, "mjx_constraint_rows": efc_rows, "native_active_contacts": active,
                 "native_constraint_rows": int(d_native.nefc), "native_step_us": 1e6 * native_step_s,
                 "native_stage_us": native_stage_us, "mjx_stages": rows,
                 "native_over_mjx_one_thread": 1e6 * native_step_s / whole,
-                "provenance": provenance(config=vars(args))}, args.out)
-    print(f"wrote {args.out}")
+                "provenance": origin}, args.out)
+    text_path = os.path.splitext(args.out)[0] + ".txt"
+    atomic_write_text(text_path, "\n".join(lines + [f"(written by `{origin['command']}` at {origin['commit'][:7]}"
+                                                     f"{'+dirty' if origin['git_dirty'] else ''})", ""]))
+    print(f"wrote {args.out} and {text_path}")
 
 
 if __name__ == "__main__":
