@@ -23,7 +23,7 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, smooth, solver
 
-from mjx_chop.io import atomic_write_text, provenance, write_json
+from mjx_chop.io import provenance, write_json, write_log_table
 from mjx_chop.scene import SceneConfig, build
 
 REPEAT = 10  # stage applications per timed call (amortizes dispatch)
@@ -81,9 +81,9 @@ def main() -> None:
     args = ap.parse_args()
     lines: list[str] = []
 
-    def say(line: str, flush: bool = True) -> None:
+    def say(line: str) -> None:
         lines.append(line)
-        print(line, flush=flush)
+        print(line, flush=True)
 
     mj_model, _ = build(SceneConfig(contact_set=args.contact_set))
     key = mj_model.key("grip")
@@ -121,7 +121,7 @@ def main() -> None:
         per_app, compile_s = time_stage(f, m, d_batch)
         per_env_us = 1e6 * per_app / args.batch
         rows[name] = {"us_per_env_step": per_env_us, "compile_s": compile_s}
-        say(f"  {name:<58} {per_env_us:>9.0f} µs per env per physics step  (compile {compile_s:.1f} s)", flush=True)
+        say(f"  {name:<58} {per_env_us:>9.0f} µs per env per physics step  (compile {compile_s:.1f} s)")
     whole = rows["whole mjx.step"]["us_per_env_step"]
     parts = sum(v["us_per_env_step"] for k, v in rows.items() if k != "whole mjx.step" and "warm-started" not in k)
     say(f"MJX whole step {whole:.0f} µs vs native {1e6 * native_step_s:.0f} µs per env: native / MJX = "
@@ -134,8 +134,7 @@ def main() -> None:
                 "native_over_mjx_one_thread": 1e6 * native_step_s / whole,
                 "provenance": origin}, args.out)
     text_path = os.path.splitext(args.out)[0] + ".txt"
-    atomic_write_text(text_path, "\n".join(lines + [f"(written by `{origin['command']}` at {origin['commit'][:7]}"
-                                                     f"{'+dirty' if origin['git_dirty'] else ''})", ""]))
+    write_log_table(lines, text_path, origin)
     print(f"wrote {args.out} and {text_path}")
 
 

@@ -9,7 +9,7 @@ import time
 from collections.abc import Sequence
 
 from mjx_chop.errors import ConfigError, unknown
-from mjx_chop.io import atomic_write_text, provenance, write_json
+from mjx_chop.io import provenance, write_json, write_log_table
 
 MODELS_DIR = "models"
 RESULTS_DIR = os.path.join("experiments", "results")
@@ -223,8 +223,7 @@ def cmd_poses(args: argparse.Namespace) -> int:
     write_json({"hand": args.hand, "hold_seconds": args.hold, "hold_bound_m": P.HOLD_BOUND, "poses": records,
                 "provenance": origin}, stem + ".json")
     summary = f"{n_held} of {len(styles)} styles hold their sticks for {args.hold:g} s (default x or the hold search)"
-    atomic_write_text(stem + ".txt", "\n".join(table + [summary, f"(written by `{origin['command']}` at "
-                                                          f"{origin['commit'][:7]}{'+dirty' if origin['git_dirty'] else ''})", ""]))
+    write_log_table(table + [summary], stem + ".txt", origin)
     print(summary)
     print(f"wrote {out}, {stem}.json, {stem}.txt")
     return 0

@@ -27,6 +27,14 @@ def write_json(record: Any, path: str) -> str:
     return atomic_write_text(path, json.dumps(record, indent=2))
 
 
+def write_log_table(lines: list[str], path: str, origin: dict[str, Any]) -> str:
+    """Atomic text write of a command's printed table ``lines``, closed by the command and commit
+    of its ``provenance`` record ``origin`` (the table's JSON twin carries the whole record)."""
+    dirty = "+dirty" if origin["git_dirty"] else ""
+    footer = f"(written by `{origin['command']}` at {origin['commit'][:7]}{dirty})"
+    return atomic_write_text(path, "\n".join([*lines, footer, ""]))
+
+
 def cpu_model() -> str:
     """The host CPU's model name (``/proc/cpuinfo``; else ``platform.processor()``): the 2-core VMs
     this project runs on change between sessions, and their speeds differ by up to 2×."""
