@@ -69,6 +69,21 @@ def enable_compilation_cache(path: str | None = None) -> str:
     return path
 
 
+def import_mjx_quietly() -> None:
+    """Import ``mujoco.mjx`` without the "Failed to import warp" lines it prints on every machine
+    without warp-lang (every CPU machine); ``--impl warp`` still reports a missing warp as an
+    error. Other output of the import is passed on."""
+    import contextlib
+    import io
+
+    captured = io.StringIO()
+    with contextlib.redirect_stdout(captured):
+        import mujoco.mjx  # noqa: F401
+    for line in captured.getvalue().splitlines():
+        if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+            print(line)
+
+
 __version__ = "0.1.0"
 
 import importlib  # noqa: E402

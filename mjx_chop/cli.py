@@ -8,6 +8,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+import mjx_chop
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.io import provenance, write_json, write_log_table
 
@@ -731,17 +732,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _quiet_mjx_import() -> None:
-    """mujoco-mjx prints "Failed to import warp" on every import without warp-lang (all CPU
-    machines); the CLI imports it once here with that line swallowed. ``--impl warp`` still
-    reports a missing warp as an error."""
-    import contextlib
-    import io
-
-    with contextlib.redirect_stdout(io.StringIO()):
-        import mujoco.mjx  # noqa: F401
-
-
 def _strip_processes(argv: Sequence[str]) -> list[str]:
     """argv without the global ``--processes N`` / ``--processes=N``."""
     out, skip = [], False
@@ -775,7 +765,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.processes > 1 and distributed.requested() is None:  # start them here, on 127.0.0.1
                 return distributed.launch_local(_strip_processes(argv), args.processes)
             distributed.initialize()  # before any array: the CPU collectives are chosen at backend start
-        _quiet_mjx_import()
+        mjx_chop.import_mjx_quietly()
         return int(args.fn(args) or 0)
     except ConfigError as e:
         print(f"mjx-chop: error: {e}", file=sys.stderr)

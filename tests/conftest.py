@@ -1,9 +1,20 @@
 """Shared fixtures. The persistent compilation cache makes warm re-runs of the suite fast."""
 from __future__ import annotations
 
-import mjx_chop  # noqa: F401  (sets the XLA CPU flags before jax starts)
+import os
+
+# The suite's programs are tiny and compiled once each, so compile time is most of its wall
+# time: LLVM at -O0 without its expensive passes cut a cold imitation test from 119 s to 73 s.
+# Set before jax starts (mjx_chop adds its own flags after these); the job subprocesses that
+# some tests spawn inherit them.
+_TEST_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_TEST_FLAGS}".strip()
+
+import mjx_chop  # noqa: E402,F401  (sets the XLA CPU flags before jax starts)
 
 mjx_chop.enable_compilation_cache()
+mjx_chop.import_mjx_quietly()
 
 from mjx_chop.control.ppo import PPOConfig  # noqa: E402
 from mjx_chop.control.tracking import TrackingConfig  # noqa: E402
