@@ -19,12 +19,15 @@ from mujoco import rollout as mj_rollout
 
 from mjx_chop.io import provenance, write_json
 from mjx_chop.scene import SceneConfig
+from mjx_chop.sim.backends import batch_model
 from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
 
 
 def native_rollout_rate(model: mujoco.MjModel, qpos0: np.ndarray, ctrl0: np.ndarray, nthread: int,
                         nbatch: int = 64, nstep: int = 400, seed: int = 0) -> float:
-    """Physics steps/s of ``mujoco.rollout`` on ``nthread`` threads (random PD targets near ctrl0)."""
+    """Physics steps/s of ``mujoco.rollout`` on ``nthread`` threads (random PD targets near ctrl0),
+    on the model the native backend's batches run (``batch_model``: same Jacobian option)."""
+    model = batch_model(model)
     rng = np.random.default_rng(seed)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     d = mujoco.MjData(model)

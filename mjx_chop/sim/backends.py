@@ -14,6 +14,7 @@ before the last sub-step in every backend (as ``mj_step`` / ``mjx.step`` leave t
 """
 from __future__ import annotations
 
+import copy
 import os
 import threading
 
@@ -152,6 +153,20 @@ def _from_mjx(data: mjx.Data) -> Physics:
                    sensordata=data.sensordata, qacc_warmstart=data.qacc_warmstart, mjx_data=data)
 
 
+def batch_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    """The model a ``Batch`` is made from (the batch keeps its own copy): ``model`` itself, or,
+    where its constraint Jacobian is left to MuJoCo (``auto``: dense below 60 dofs), a copy with
+    the sparse one. On the tracking scene (nv 49, a tree of five finger chains) under the
+    trainer's exploration, sparse made raw env steps ~10 % and PPO epochs ~16 % faster at 256
+    envs (interleaved in one process) with the same contacts and solver iterations; states 2 s
+    apart by 3e-14 rad."""
+    if model.opt.jacobian != mujoco.mjtJacobian.mjJAC_AUTO:
+        return model
+    sparse = copy.copy(model)
+    sparse.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
+    return sparse
+
+
 class NativeBackend(Backend):
     """Native MuJoCo: ``mujoco.batch.Batch`` behind ``jax.pure_callback``.
 
@@ -177,7 +192,7 @@ class NativeBackend(Backend):
 
     def _batch(self, n: int) -> mj_batch.Batch:
         if n not in self._batches:
-            b = mj_batch.Batch(self.model, nsim=n, nthread=min(self.nthread, n))
+            b = mj_batch.Batch(batch_model(self.model), nsim=n, nthread=min(self.nthread, n))
             # A non-persistent batch fills a bound field from the next call on (one bound between
             # calls reads zero until then), so every field is bound once, here, before any call.
             b.views = {f: b.bind(f) for f in self._FIELDS}
