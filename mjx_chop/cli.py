@@ -238,14 +238,16 @@ def cmd_keyframes(args: argparse.Namespace) -> int:
 
     ik, _, _ = _grip_ik(args.hand)
     style = parse_style(args.style, len(ik.fingers))
-    x = ik.default_x(style)
+    x = _parse_x(args.x, style, ik)
     record = P.pose_record(ik, style, x, P.solve_styles(ik, [style], x[None]), 0)
+    where = "default x" if args.x is None else f"x = {args.x} m"
     if not record["reached"]:
-        raise ConfigError(f"the IK does not reach style ({style}) on the {args.hand} hand at default x "
+        raise ConfigError(f"the IK does not reach style ({style}) on the {args.hand} hand at {where} "
                           f"(residual mm: {', '.join(f'{f} {1e3 * v:.1f}' for f, v in record['residual_m'].items())}); "
                           "no grip file written")
     keep = {k: record[k] for k in ("style", "name", "hand", "x_m", "q_rad", "residual_m", "penetration_m")}
-    path = write_json({**keep, "generated_by": f"mjx-chop keyframes --hand {args.hand} --style {args.style}"},
+    command = f"mjx-chop keyframes --hand {args.hand} --style {args.style}" + ("" if args.x is None else f" --x {args.x}")
+    path = write_json({**keep, "generated_by": command},
                         grip_data_path(args.hand))
     print(f"wrote {path}")
     return 0
@@ -591,7 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a .png file: the contact sheet (the JSON goes beside it, same stem)")
     s.set_defaults(fn=cmd_poses)
     _simple(sub, "keyframes", "ship the grip IK pose that the scene keyframe starts from", cmd_keyframes, hand,
-            (("--style",), {"default": "standard", "help": "the style whose IK grip becomes the keyframe"}))
+            (("--style",), {"default": "standard", "help": "the style whose IK grip becomes the keyframe"}),
+            (("--x",), {"default": None, "help": "contact positions (m from each stick's rear end), comma list: one per "
+                                                 "touching finger or one per finger; default: the style's default x"}))
     _simple(sub, "bench-ik", "IK for all styles × candidates in one call vs one at a time", cmd_bench_ik, hand,
             (("--candidates",), {"type": int, "default": 16, "help": "random contact candidates per style"}),
             (("--out",), {"default": os.path.join(RESULTS_DIR, "bench_ik.json"), "help": "JSON file"}))

@@ -107,11 +107,12 @@ def test_config_round_trip() -> None:
         SceneConfig.from_dict({"bogus": 1})
 
 
-@pytest.mark.parametrize("morphology", ["standard", "long", "large"])
+@pytest.mark.parametrize("morphology", ["standard", "long", "large", "trifinger"])
 def test_ik_grip_keyframe_holds(morphology: str) -> None:
-    """Morphologies with a shipped IK grip (scene/data/grip_<m>.json) hold their sticks in the
-    full scene: native MuJoCo, PD targets of the keyframe, 2 s; measured 5-s tip drifts (mm):
-    standard 2.5 / 12.4, long 1.7 / 0.9, large 4.4 / 2.1."""
+    """Every morphology ships an IK grip (scene/data/grip_<m>.json) whose keyframe holds both
+    sticks in the full scene: native MuJoCo, PD targets of the keyframe, 5 s; measured 5-s tip
+    drifts (mm): standard 2.5 / 12.4, long 1.7 / 0.9, large 4.4 / 2.1, trifinger 0.7 / 0.8
+    (before its searched layout, its finger-closing keyframe dropped a stick within 5 s)."""
     from mjx_chop.scene.keyframe import load_grip_data
 
     assert load_grip_data(morphology) is not None
@@ -120,7 +121,7 @@ def test_ik_grip_keyframe_holds(morphology: str) -> None:
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_forward(m, d)
     tips0 = np.array([d.site(f"{s}_tip").xpos.copy() for s in ("stick1", "stick2")])
-    for _ in range(int(round(2.0 / m.opt.timestep))):
+    for _ in range(int(round(5.0 / m.opt.timestep))):
         mujoco.mj_step(m, d)
     tips = np.array([d.site(f"{s}_tip").xpos for s in ("stick1", "stick2")])
     assert np.all(np.linalg.norm(tips - tips0, axis=1) < 0.02)

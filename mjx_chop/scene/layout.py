@@ -22,13 +22,28 @@ class StickLayout:
         return self.rear[k] + 0.5 * self.length * self.axis[k]
 
 
+# The tri-finger (arcade-claw) hand's sticks, palm frame: rear ends (m) and unit axes rear → tip.
+# Found by a random search over layouts (``experiments/trifinger_layout.py``): style (1,1,2)'s IK
+# reaches every contact (< 1 mm) at x = (0.121, 0.123, 0.088) m, no hand geom enters a stick,
+# and that grip's keyframe holds both sticks for 10 s in the full scene (tip drift 4.4 / 1.6 mm).
+# The layout built like the five-finger one (below, without a web) left the middle fingertip
+# 19 mm short of stick 2 at the style's default x, and the few x it reached dropped a stick.
+TRIFINGER_REAR = ((0.057, 0.0287, 0.0443), (0.0454, 0.0065, 0.0216))
+TRIFINGER_AXIS = ((0.8844, -0.0671, -0.4618), (0.9212, -0.0304, -0.3879))
+
+
 def default_stick_layout(info: SceneInfo) -> StickLayout:
     """Default sticks relative to the palm, scaled with the hand.
 
     Stick 2 (lower) passes just under the thumb–index web and runs distally, ulnarly and
-    palmarly; stick 1 (upper) starts 3 cm to its radial/dorsal side and their tips meet.
+    palmarly; stick 1 (upper) starts 3 cm to its radial/dorsal side and their tips meet. The
+    tri-finger hand has its own searched layout (``TRIFINGER_REAR``, ``TRIFINGER_AXIS``).
     """
     cfg, g = info.config, info.hand
+    if g.name == "trifinger":
+        axis = np.asarray(TRIFINGER_AXIS, float)
+        return StickLayout(np.asarray(TRIFINGER_REAR, float), axis / np.linalg.norm(axis, axis=1, keepdims=True),
+                           cfg.stick_radius, 2 * cfg.stick_half_length)
     size = g.palm_radius / 0.012 if g.name != "trifinger" else 1.0
     r, length = cfg.stick_radius, 2 * cfg.stick_half_length
     d2 = np.array([0.9, -0.32, -0.35])
