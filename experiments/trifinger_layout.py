@@ -86,8 +86,8 @@ def main(global_seeds: int = 4, per_seed: int = 256, local: int = 128, x_draws: 
         lays = [random_layout(rng, ik.layout.radius, ik.layout.length) for _ in range(per_seed)]
         lays_x = [l for l in lays for _ in X_CANDIDATES]
         stage1 += holds(lays_x, np.tile(np.asarray(X_CANDIDATES), (per_seed, 1)), 5.0)
-        print(f"global seed {seed}: {len(stage1)} clear reached poses so far, best 5-s drift "
-              f"{1e3 * min(r['drift_m'] for r in stage1):.1f} mm", flush=True)
+        best_so_far = f"{1e3 * min(r['drift_m'] for r in stage1):.1f} mm" if stage1 else "-"
+        print(f"global seed {seed}: {len(stage1)} clear reached poses so far, best 5-s drift {best_so_far}", flush=True)
     best = min(stage1, key=lambda r: r["drift_m"])
     rng = np.random.default_rng(100)
     lays = [best["layout"]] + [StickLayout(best["layout"].rear + rng.normal(0, 0.003, (2, 3)),
