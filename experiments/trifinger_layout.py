@@ -1,19 +1,22 @@
-"""Search for a tri-finger stick layout whose (1,1,2) grip the IK reaches and that holds.
+"""The tri-finger stick layout: how often random layouts give a (1,1,2) grip that holds, and
+how robust the shipped one is.
 
     .venv/bin/python experiments/trifinger_layout.py  → experiments/results/trifinger_layout.json
 
 The tri-finger hand's layout built like the five-finger one leaves the middle fingertip 19 mm
-short of stick 2 at the style's default x. This script is how ``scene.layout.TRIFINGER_REAR`` /
-``TRIFINGER_AXIS`` and the x of ``scene/data/grip_trifinger.json`` were chosen:
+short of stick 2 at the style's default x. ``scene.layout.TRIFINGER_REAR`` / ``TRIFINGER_AXIS``
+were chosen (session 23) by the search of stage 1 below (seeds 0–3 × 256 layouts), then 128
+layouts around its best (rear ends ±3 mm, axes ±0.03, x ±4 mm) held 10 s, picked by hand among
+those with < 0.05 mm of hand geom in a stick; the x of ``scene/data/grip_trifinger.json`` by
+single IK solves around it (as ``mjx-chop keyframes`` solves). This script measures:
 
 1. Global: random layouts (support point, stick-2 direction, side direction, spacing, rear
    overhang around the no-web construction), the IK at four x candidates each (batched, the
    layout passed as data), a 5-s passive hold in the full scene (press + soft release, native
    MuJoCo) for every reached pose with no hand geom inside a stick.
-2. Local: layouts around the best global one (rear ends ±3 mm, axes ±0.03), 10-s holds.
-3. x: the chosen layout with single IK solves (as ``mjx-chop keyframes`` solves) at x around
-   the best pose; the x with the smallest 10-s drift, and its hold under 1e-6 / 1e-4 rad of
-   noise on the pose (passive three-point holds are sensitive).
+2. The shipped layout and x: single IK solves at x around the shipped x, each one's 10-s hold,
+   and its hold under 1e-6 / 1e-4 rad of noise on the pose (passive three-point holds are
+   sensitive: neighbouring x and batched vs single solves flip between holding and dropping).
 """
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ from mjx_chop.grip.ik import REACHED, GripIK
 from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import provenance, write_json
 from mjx_chop.scene import SceneConfig, build_spec, reduced_config
-from mjx_chop.scene.keyframe import grip_qpos
+from mjx_chop.scene.keyframe import grip_qpos, load_grip_data
 from mjx_chop.scene.layout import StickLayout
 
 STYLE = "1,1,2"
@@ -52,7 +55,7 @@ def random_layout(rng: np.random.Generator, radius: float, length: float) -> Sti
     return StickLayout(np.stack([rear1, rear2]), np.stack([unit(tip1 - rear1), d2]), radius, length)
 
 
-def main(global_seeds: int = 4, per_seed: int = 256, local: int = 128, x_draws: int = 24) -> dict:
+def main(global_seeds: int = 4, per_seed: int = 256, x_draws: int = 24) -> dict:
     spec_red, info = build_spec(reduced_config(morphology="trifinger"))
     ik = GripIK(spec_red.compile(), info)
     spec, _ = build_spec(SceneConfig(morphology="trifinger"))
@@ -88,50 +91,42 @@ def main(global_seeds: int = 4, per_seed: int = 256, local: int = 128, x_draws: 
         stage1 += holds(lays_x, np.tile(np.asarray(X_CANDIDATES), (per_seed, 1)), 5.0)
         best_so_far = f"{1e3 * min(r['drift_m'] for r in stage1):.1f} mm" if stage1 else "-"
         print(f"global seed {seed}: {len(stage1)} clear reached poses so far, best 5-s drift {best_so_far}", flush=True)
-    best = min(stage1, key=lambda r: r["drift_m"])
-    rng = np.random.default_rng(100)
-    lays = [best["layout"]] + [StickLayout(best["layout"].rear + rng.normal(0, 0.003, (2, 3)),
-                                           unit(best["layout"].axis + rng.normal(0, 0.03, (2, 3))),
-                                           ik.layout.radius, ik.layout.length) for _ in range(local - 1)]
-    xs = np.concatenate([best["x"][None], best["x"] + rng.uniform(-0.004, 0.004, (local - 1, 3))])
-    stage2 = holds(lays, xs, 10.0)
-    chosen = stage2[0]
-    layout = StickLayout(np.round(chosen["layout"].rear, 4), unit(np.round(chosen["layout"].axis, 4)),
-                         ik.layout.radius, ik.layout.length)
-    print(f"local: {len(stage2)} clear reached, best 10-s drift {1e3 * chosen['drift_m']:.1f} mm", flush=True)
-    # stage 3: single solves, as ``mjx-chop keyframes`` makes the shipped pose
-    ik_chosen = GripIK(spec_red.compile(), info, layout)
+    layout = ik.layout  # the shipped one (scene.layout.default_stick_layout)
+    shipped = load_grip_data("trifinger")
+    x0 = np.array([shipped["x_m"][f] for f in ik.fingers])
     rng = np.random.default_rng(200)
-    x_all = np.round(np.concatenate([chosen["x"][None], chosen["x"] + rng.uniform(-0.004, 0.004, (x_draws, 3))]), 4)
+    x_all = np.round(np.concatenate([x0[None], x0 + rng.uniform(-0.004, 0.004, (x_draws, 3))]), 4)
+    x_all[0] = x0
     stage3 = []
     for x in x_all:
-        res = jax.tree.map(np.asarray, P.solve_styles(ik_chosen, [style], x[None]))
+        res = jax.tree.map(np.asarray, P.solve_styles(ik, [style], x[None]))
         if res.residual[0].max() >= REACHED:
             continue
-        qpos = P.scene_qpos(m, ik_chosen, res.q[0])
+        qpos = P.scene_qpos(m, ik, res.q[0])
         drift = P.hold_drift(spec, m, info, qpos, style, 10.0)
         noise = {}
         for sigma in (1e-6, 1e-4):
             nrng = np.random.default_rng(0)
             noise[str(sigma)] = float(np.mean([
-                P.hold_drift(spec, m, info, P.scene_qpos(m, ik_chosen, res.q[0] + nrng.normal(0, sigma, res.q[0].shape)),
+                P.hold_drift(spec, m, info, P.scene_qpos(m, ik, res.q[0] + nrng.normal(0, sigma, res.q[0].shape)),
                              style, 10.0).max() < P.HOLD_BOUND for _ in range(5)]))
         stage3.append({"x_m": x.tolist(), "drift_10s_m": drift.tolist(),
                        "penetration_m": P.hand_stick_penetration(m, qpos)["max_segment_penetration_m"],
                        "held_share_under_pose_noise": noise})
         print(f"x {x.tolist()}: 10-s drift {np.round(1e3 * drift, 1).tolist()} mm, held under noise {noise}", flush=True)
     held = [r for r in stage3 if max(r["drift_10s_m"]) < P.HOLD_BOUND]
-    pick = min(held, key=lambda r: (-min(r["held_share_under_pose_noise"].values()), max(r["drift_10s_m"])))
-    result = {"style": STYLE, "rear_m": layout.rear.tolist(), "axis": layout.axis.tolist(), "x_m": pick["x_m"],
-              "drift_10s_m": pick["drift_10s_m"], "held_share_under_pose_noise": pick["held_share_under_pose_noise"],
+    first = stage3[0] if stage3 and stage3[0]["x_m"] == x0.tolist() else None
+    result = {"style": STYLE, "rear_m": layout.rear.tolist(), "axis": layout.axis.tolist(), "x_m": x0.tolist(),
+              "shipped": first,
               "global": {"layouts": global_seeds * per_seed, "clear_reached_poses": len(stage1),
-                         "held_5s_under_20mm": sum(r["drift_m"] < P.HOLD_BOUND for r in stage1)},
-              "local": {"layouts": local, "clear_reached_poses": len(stage2),
-                        "held_10s_under_5mm": sum(r["drift_m"] < 0.005 for r in stage2)},
-              "x_neighbourhood": {"reached": len(stage3), "held_10s": len(held), "rows": stage3},
+                         "held_5s_under_20mm": sum(r["drift_m"] < P.HOLD_BOUND for r in stage1),
+                         "best_5s_drift_m": min((r["drift_m"] for r in stage1), default=None)},
+              "x_neighbourhood": {"draws": x_draws, "reached": len(stage3) - (first is not None),
+                                  "held_10s": len(held) - (first is not None and first in held), "rows": stage3},
               "provenance": provenance(" ".join(["experiments/trifinger_layout.py", *sys.argv[1:]]))}
     path = write_json(result, "experiments/results/trifinger_layout.json")
-    print(f"layout rear {layout.rear.tolist()} axis {np.round(layout.axis, 4).tolist()}, x {pick['x_m']} → {path}")
+    print(f"shipped layout and x: {first}; x neighbourhood: {result['x_neighbourhood']['held_10s']} of "
+          f"{result['x_neighbourhood']['reached']} reached hold 10 s → {path}")
     return result
 
 
