@@ -207,13 +207,14 @@ def test_refusals(env) -> None:
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s"):
         old.pop(k)
-    for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride"):
+    for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
+              "close_action_scale"):
         old["env"].pop(k)
     legacy = RelocateRunConfig.from_dict(old)
     assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
             legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
-    assert (legacy.env.simulated_starts, legacy.env.simulated_stride) == (0.0, 5)
+    assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
     # a removed option reads when it held its no-op value, and is refused otherwise
     removed = RelocateRunConfig().to_dict()
@@ -395,6 +396,30 @@ def test_arm_actions_move_the_arm_targets_by_their_own_scale(env, tasks) -> None
     np.testing.assert_allclose(moved, want, atol=1e-6)
     with pytest.raises(ConfigError, match="arm_action_scale"):
         RelocationConfig(arm_action_scale=-0.01).validate()
+
+
+def test_closing_action_moves_the_hand_along_the_closing_direction(env, tasks) -> None:
+    """With ``close_action_scale`` the policy's last action adds that many closing drives w
+    (``Tasks.close_direction``, filtered like the rest) to the hand's targets, after the arm's
+    7; zero action gives the hand-only env's targets."""
+    close_env = RelocationEnv(dataclasses.replace(env.config, arm_action_scale=0.01, close_action_scale=0.25))
+    assert close_env.action_size == env.action_size + 8
+    w = jnp.linspace(-0.02, 0.03, env.n_hand)
+    bank = dataclasses.replace(tasks, close_direction=w)
+    s1 = close_env.reset(jax.random.key(0), bank, 0)
+    assert s1.obs.shape[-1] == close_env.observation_size
+    task, t = s1.info["task"], s1.info["t"] + 1
+    zero = close_env.filtered_delta(jnp.zeros(close_env.action_size), s1.info["delta"])
+    np.testing.assert_allclose(close_env.ctrl(zero, bank, task, t), env.ctrl(zero[:env.n_hand], bank, task, t), atol=1e-7)
+    delta = close_env.filtered_delta(jnp.zeros(close_env.action_size).at[-1].set(2.0), s1.info["delta"])
+    moved = np.asarray(close_env.ctrl(delta, bank, task, t) - close_env.ctrl(zero, bank, task, t))
+    want = np.zeros_like(moved)
+    want[env.hand_actuators] = env.config.action_filter * 2.0 * 0.25 * np.asarray(w)
+    np.testing.assert_allclose(moved, want, atol=1e-6)
+    # make_tasks fills the grip's closing direction (zeros for a grip without one)
+    np.testing.assert_array_equal(np.asarray(tasks.close_direction), np.zeros(env.n_hand))
+    with pytest.raises(ConfigError, match="close_action_scale"):
+        RelocationConfig(close_action_scale=-1.0).validate()
 
 
 def test_reset_to_a_given_state_continues_the_physics(env, tasks) -> None:

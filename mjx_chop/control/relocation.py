@@ -100,6 +100,12 @@ class RelocationConfig:
     # rad of arm servo target per unit action: > 0 gives the policy the arm's 7 targets too, after
     # the hand's (the paper's δq covers "the whole hand-and-arm structure", §4); 0: the hand only.
     arm_action_scale: float = 0.0
+    # > 0 adds one more action after the others: a coordinated closing of the sticks, δq_hand +=
+    # a·``close_action_scale``·w along the grip's measured closing direction w (one unit of w
+    # closes the opened sticks by the plan's span; ``Tasks.close_direction``). Per-joint Gaussian
+    # exploration rarely moves the fingers together, and the open-loop drive leaves the tips
+    # 28 mm apart where the plan asks 20 (notes of issue 12). 0: no such action.
+    close_action_scale: float = 0.0
     reward_scales: dict[str, float] = dataclasses.field(default_factory=lambda: dict(REWARD_SCALES))
     lost_grip_distance: float = 0.04  # m, a stick centre from its planned place in the palm
     lost_grip_angle: float = 0.5  # rad, a stick axis from its planned direction in the palm
@@ -141,6 +147,9 @@ class RelocationConfig:
             raise ConfigError(f"action_filter={self.action_filter!r} is out of range; allowed: (0, 1] (1 = no filter)")
         if not self.arm_action_scale >= 0:
             raise ConfigError(f"arm_action_scale={self.arm_action_scale!r} must be ≥ 0 (rad per unit action; 0: hand only)")
+        if not self.close_action_scale >= 0:
+            raise ConfigError(f"close_action_scale={self.close_action_scale!r} must be ≥ 0 (closing drives per unit action; "
+                              "0: no closing action)")
         if set(self.reward_scales) != set(REWARD_SCALES):
             raise ConfigError(f"reward_scales has terms {sorted(self.reward_scales)}; allowed: exactly {sorted(REWARD_SCALES)}")
         for k, v in self.reward_scales.items():
@@ -176,7 +185,9 @@ class Tasks:
     ``start_task`` (S,), ``start_t`` (S,) the bank of starts; ``episode_len`` () steps.
     Optional (``with_simulated_states``): ``sim_qpos`` (N, K, nq), ``sim_qvel`` (N, K, nv) the
     physics state of each task's open-loop play at t = k·``simulated_stride``, and ``start_sim``
-    (S,) 1 where a start begins from it instead of the plan's state.
+    (S,) 1 where a start begins from it instead of the plan's state. ``close_direction``
+    (n_hand,) rad: the grip's closing direction w (zeros without one), what the closing action
+    moves along.
     """
 
     arm_q: jax.Array
@@ -209,6 +220,7 @@ class Tasks:
     sim_qpos: jax.Array | None = None
     sim_qvel: jax.Array | None = None
     start_sim: jax.Array | None = None
+    close_direction: jax.Array | None = None
 
     @property
     def n_tasks(self) -> int:
@@ -270,14 +282,18 @@ class RelocationEnv(HandTaskEnv):
         kv = -np.asarray(m.actuator_biasprm[self.arm_actuators, 2])
         self.arm_lag_s = kv / kp  # (7,) s: a damped position servo's lag behind a ramp
         self.arm_actions = config.arm_action_scale > 0
-        if self.arm_actions:  # δq = (hand (n_hand,), arm (7,)), each part with its own scale
-            scale = np.concatenate([np.full(self.n_hand, config.action_scale), np.full(7, config.arm_action_scale)])
+        self.close_actions = config.close_action_scale > 0
+        if self.arm_actions or self.close_actions:  # δq = (hand (n_hand,), arm (7,), closing (1,)), own scales
+            scale = np.concatenate([np.full(self.n_hand, config.action_scale),
+                                    np.full(7 if self.arm_actions else 0, config.arm_action_scale),
+                                    np.full(1 if self.close_actions else 0, config.close_action_scale)])
             self._action = (scale.astype(np.float32), config.action_limit, config.action_filter)
 
     @property
     def action_size(self) -> int:
-        """The hand's targets, then (``arm_action_scale`` > 0) the arm's."""
-        return self.n_hand + (7 if self.arm_actions else 0)
+        """The hand's targets, then (``arm_action_scale`` > 0) the arm's, then (``close_action_scale``
+        > 0) the amount of closing drive."""
+        return self.n_hand + (7 if self.arm_actions else 0) + (1 if self.close_actions else 0)
 
     # ------------------------------------------------------------------ world-frame reads
     def stick_world(self, p) -> tuple[jax.Array, jax.Array]:
@@ -356,11 +372,15 @@ class RelocationEnv(HandTaskEnv):
 
     def ctrl(self, delta: jax.Array, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
         """PD targets (nu,) rad at step t: the arm's planned targets (plus the arm part of δq),
-        the hand's pressed pose plus the drive plus the hand part of δq, clipped to the ranges."""
+        the hand's pressed pose plus the drive plus the hand part of δq (plus the closing action
+        times the closing direction), clipped to the ranges."""
         h = self.n_hand
-        arm = self._at(tasks.arm_target, task, t) + (delta[h:] if self.arm_actions else 0.0)
+        arm = self._at(tasks.arm_target, task, t) + (delta[h:h + 7] if self.arm_actions else 0.0)
         target = tasks.ctrl_base.at[self.arm_actuators].set(arm)
-        target = target.at[self.hand_actuators].add(self._at(tasks.drive, task, t) + delta[:h])
+        hand = self._at(tasks.drive, task, t) + delta[:h]
+        if self.close_actions:
+            hand = hand + delta[-1] * tasks.close_direction
+        target = target.at[self.hand_actuators].add(hand)
         return jnp.clip(target, self.base.ctrl_lo, self.base.ctrl_hi)
 
     def planned_qpos(self, tasks: Tasks, task: jax.Array, t: jax.Array) -> jax.Array:
@@ -457,7 +477,7 @@ def placeholder_tasks(env: RelocationEnv, n: int = 1, length: int = 8) -> Tasks:
                  goal=z((n, 3)), rest_z=z((n,)), shape=z((n, 6)), base_qpos=jnp.asarray(m.qpos0, jnp.float32),
                  ctrl_base=z((m.nu,)), contact_local=z((f, 3)), contact_stick=z((f,), jnp.int32),
                  contact_mask=z((f,)), start_task=z((s,), jnp.int32), start_t=z((s,), jnp.int32),
-                 episode_len=jnp.asarray(env.config.episode_steps, jnp.int32))
+                 episode_len=jnp.asarray(env.config.episode_steps, jnp.int32), close_direction=z((h,)))
 
 
 def make_relocation_grip(env: RelocationEnv, style, q_hand: np.ndarray, contact_points_palm: np.ndarray,
@@ -748,7 +768,8 @@ def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.nda
         base_qpos=jnp.asarray(grip.qpos, f32), ctrl_base=jnp.asarray(grip.ctrl, f32),
         contact_local=jnp.asarray(grip.contact_local, f32), contact_stick=jnp.asarray(grip.contact_stick, i32),
         contact_mask=jnp.asarray(grip.contact_mask, f32), start_task=jnp.zeros(c.n_starts, i32),
-        start_t=jnp.zeros(c.n_starts, i32), episode_len=jnp.asarray(episode_len or c.episode_steps, i32))
+        start_t=jnp.zeros(c.n_starts, i32), episode_len=jnp.asarray(episode_len or c.episode_steps, i32),
+        close_direction=jnp.asarray(np.zeros(env.n_hand) if grip.close_direction is None else grip.close_direction, f32))
     return draw_starts(env, tasks, key)
 
 

@@ -51,7 +51,7 @@ BUDGET_NAMES = ("cpu", "paper")
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
-                     "simulated_starts": 0.0, "simulated_stride": 5}
+                     "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
