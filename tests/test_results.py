@@ -107,6 +107,7 @@ def test_relocation_result_matches_todays_config() -> None:
 def test_relocation_sweep_result_matches_todays_config(param: str) -> None:
     """The shipped relocation sweeps ran today's default relocation run (its setup, scene,
     curriculum) with the PPO settings today's code gives its groups."""
+    from mjx_chop.jobs.relocate import RelocateRunConfig
     from mjx_chop.jobs.sweep import PAPER_VALUES, SweepConfig
 
     result = _load(f"sweeps/relocate/{param}/sweep.json")
@@ -118,9 +119,12 @@ def test_relocation_sweep_result_matches_todays_config(param: str) -> None:
     cfg = SweepConfig(param=param, values=values, task="relocate",
                       seeds=tuple(result["seeds"]), envs_per_group=result["envs_per_group"],
                       num_epochs=recorded["ppo"]["num_epochs"])
-    assert recorded["sweep"]["relocate"] == _plain(cfg.relocation().to_dict())
+    # read as a run folder is read: fields added since take the values that reproduce the run
+    ran = RelocateRunConfig.from_dict(recorded["sweep"]["relocate"])
+    assert _plain(ran.to_dict()) == _plain(cfg.relocation().to_dict())
     assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
-    assert recorded["tracking"] == _plain(cfg.relocation().env.to_dict())
+    assert _plain(ran.env.to_dict()) == _plain(cfg.relocation().env.to_dict())
+    assert recorded["tracking"] == {k: v for k, v in _plain(ran.env.to_dict()).items() if k in recorded["tracking"]}
 
 
 def test_provenance_names_the_code_imported_at_start(monkeypatch) -> None:

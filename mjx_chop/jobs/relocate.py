@@ -78,7 +78,11 @@ class RelocateRunConfig:
     # (``RelocationConfig.simulated_starts``): from the plan's own state 47 % of zero-action
     # 100-step episodes of the training tasks ended early (lost grip or object), from the
     # simulated state 33 % (notes of issue 12).
-    env: RelocationConfig = RelocationConfig(arm_action_scale=0.01, simulated_starts=0.75)
+    # The closing action (``RelocationConfig.close_action_scale``): one more policy output that
+    # closes the sticks along the grip's measured closing direction. Without it the policy
+    # relocated 3 of 50 held-out tasks (the open-loop plan 2); with 0.25: 18 of 50 (open loop
+    # 3 of 50 on that setup; notes of issue 12).
+    env: RelocationConfig = RelocationConfig(arm_action_scale=0.01, simulated_starts=0.75, close_action_scale=0.25)
     plan_speed: float = 0.1  # m/s
     plan_turn_rate: float = 0.5  # rad/s
     plan_max_steps: int = 1200  # 12 s

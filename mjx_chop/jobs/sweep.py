@@ -42,6 +42,10 @@ from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 
 # Sweepable parameters: how one value is checked and written into the contact pairs / options.
+# The relocation sweeps' groups train without the relocation run's closing action: the shipped
+# relocation sweeps (experiments/results/sweeps/relocate/) were measured before it existed;
+# rerun them with the run's default (0.25) and drop this.
+SWEEP_CLOSE_ACTION_SCALE = 0.0
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
 PAPER_VALUES: dict[str, list] = {
     "solimp": [[0.85, 0.9, 0.001], [0.9, 0.95, 0.001], [0.95, 0.99, 0.001], [0.99, 0.999, 0.001]],
@@ -150,8 +154,13 @@ class SweepConfig:
         return len(self.values) * len(self.seeds)
 
     def relocation(self) -> RelocateRunConfig:
-        """The relocation run of task "relocate" (this sweep's impl on its scene)."""
-        rc = self.relocate or RelocateRunConfig(style=self.style, budget=self.budget)
+        """The relocation run of task "relocate" (this sweep's impl on its scene). By default
+        without the closing action (``SWEEP_CLOSE_ACTION_SCALE``)."""
+        if self.relocate is None:
+            rc = RelocateRunConfig(style=self.style, budget=self.budget)
+            rc = dataclasses.replace(rc, env=dataclasses.replace(rc.env, close_action_scale=SWEEP_CLOSE_ACTION_SCALE))
+        else:
+            rc = self.relocate
         return rc if self.impl is None else dataclasses.replace(rc, env=dataclasses.replace(rc.env, impl=self.impl))
 
     def ppo(self) -> PPOConfig:
