@@ -17,7 +17,8 @@ maneuver).
   δq = v·φ(t + lead)/φ̄_max; or, measured in this scene, δq = s(φ̂)·v + (φ̂ − φ)/span·w with φ̂ the
   widest φ so far, s the calibrated scale and w the closing direction: ``search_drive_direction``,
   ``calibrate_drive_scale``, ``search_close_direction``), plus the policy's action δq through
-  the low-pass filter. The
+  the low-pass filter (hand, optionally arm, optionally a closing action a·w: the fingers
+  close the sticks together along w, ``RelocationConfig.close_action_scale``). The
   policy is residual on the planned targets: zero action replays the plan open-loop (the
   baseline of the evaluation), a choice of ours (the paper adds δq to the grip pose q*).
 * Reward r = exp(Σ_k reward/k), reward/k = −scale_k · error_k (``RelocationConfig.reward_scales``,
