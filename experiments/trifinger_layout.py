@@ -33,7 +33,7 @@ from mjx_chop.grip.styles import parse_style
 from mjx_chop.io import provenance, write_json
 from mjx_chop.scene import SceneConfig, build_spec, reduced_config
 from mjx_chop.scene.keyframe import grip_qpos, load_grip_data
-from mjx_chop.scene.layout import StickLayout
+from mjx_chop.scene.layout import StickLayout, layout_from_support
 
 STYLE = "1,1,2"
 CLEAR = 1e-4  # m: deepest hand-geom penetration into a stick allowed for a candidate
@@ -45,14 +45,13 @@ def unit(v: np.ndarray) -> np.ndarray:
 
 
 def random_layout(rng: np.random.Generator, radius: float, length: float) -> StickLayout:
+    """A layout drawn around the five-finger construction without a web (support near the
+    middle finger's base, stick 2 distal and palmar)."""
     support = np.array([0.08, 0.0, -0.03]) + rng.normal(0, 0.015, 3)
     d2 = unit(np.array([0.9, -0.1, -0.4]) + rng.normal(0, 0.2, 3))
     side = unit(np.array([0.0, 0.5, 0.85]) + rng.normal(0, 0.5, 3))
     side = unit(side - side.dot(d2) * d2)
-    rear2 = support - rng.uniform(0.03, 0.1) * d2
-    tip1 = rear2 + length * d2 + 2.1 * radius * side
-    rear1 = rear2 + rng.uniform(0.015, 0.04) * side
-    return StickLayout(np.stack([rear1, rear2]), np.stack([unit(tip1 - rear1), d2]), radius, length)
+    return layout_from_support(support, d2, side, rng.uniform(0.03, 0.1), rng.uniform(0.015, 0.04), radius, length)
 
 
 def main(global_seeds: int = 4, per_seed: int = 256, x_draws: int = 24) -> dict:
