@@ -247,7 +247,7 @@ def cmd_keyframes(args: argparse.Namespace) -> int:
                           "no grip file written")
     keep = {k: record[k] for k in ("style", "name", "hand", "x_m", "q_rad", "residual_m", "penetration_m")}
     command = f"mjx-chop keyframes --hand {args.hand} --style {args.style}" + ("" if args.x is None else f" --x {args.x}")
-    path = write_json({**keep, "generated_by": command},
+    path = write_json({**keep, "x_chosen": args.x is not None, "generated_by": command},
                         grip_data_path(args.hand))
     print(f"wrote {path}")
     return 0

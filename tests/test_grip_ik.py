@@ -200,3 +200,35 @@ def test_hand_stick_penetration_is_what_mujoco_collides(ik, all_styles) -> None:
         assert pen["max_segment_penetration_m"] == pytest.approx(max(0.0, -min(hand)), abs=1e-6)
         depths.append(pen["max_segment_penetration_m"])
     assert max(depths) > 0.005, depths
+
+
+def test_default_x_is_the_shipped_grip_where_one_solves_the_style(ik) -> None:
+    """The tri-finger grip's chosen x (its T-pose projection drops a stick) is the BO's first
+    candidate and the pool's centre; the five-finger files were solved at the projection (not
+    ``x_chosen``), so their default stays it; an IK on another layout ignores the shipped x."""
+    import dataclasses
+    import json
+
+    from mjx_chop.scene.keyframe import grip_data_path
+
+    style = parse_style("1,1,1,2,0")
+    c = np.asarray(style.contacts)
+    assert np.array_equal(ik.default_x(style), ik.x_default[np.arange(5), np.maximum(c - 1, 0)])
+
+    m3, info3 = build(reduced_config(morphology="trifinger"))
+    ik3 = GripIK(m3, info3)
+    tri = parse_style("1,1,2", 3)
+    with open(grip_data_path("trifinger")) as f:
+        shipped = json.load(f)["x_m"]
+    expected = np.array([shipped[f] for f in ik3.fingers])
+    np.testing.assert_array_equal(ik3.default_x(tri), expected)
+    projection = ik3.x_default[np.arange(3), np.maximum(np.asarray(tri.contacts) - 1, 0)]
+    assert np.max(np.abs(projection - expected)) > 0.01  # the search moved it: the test would see a fallback
+    res = ik3.solve_batch(jnp.asarray(expected[None], jnp.float32),
+                          jax.tree.map(lambda a: a[None], ik3.style_arrays(tri)))
+    assert float(np.max(res.residual)) < RESIDUAL_MAX
+
+    moved = dataclasses.replace(ik3.layout, rear=ik3.layout.rear + np.array([0.0, 0.0, 0.002]))
+    ik_moved = GripIK(m3, info3, layout=moved)
+    np.testing.assert_array_equal(ik_moved.default_x(tri), ik_moved.x_default[np.arange(3), np.maximum(
+        np.asarray(tri.contacts) - 1, 0)])

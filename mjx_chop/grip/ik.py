@@ -34,6 +34,7 @@ from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, capsule_distance, closest_on_segment
 from mjx_chop.grip.styles import Style
 from mjx_chop.scene.builder import SceneInfo
+from mjx_chop.scene.keyframe import PREGRIP, PREGRIP_TRIFINGER, is_flexion, load_grip_data
 from mjx_chop.scene.layout import StickLayout, default_stick_layout
 
 IK_Z0 = 0.001  # m, barrier width of the paper's clog(δ, 0.001)
@@ -134,8 +135,6 @@ class GripIK:
     # --------------------------------------------------------------- set-up (host)
     def _tpose(self, m: mujoco.MjModel) -> np.ndarray:
         """The IK's initial pose (Fig. pose_pregrasping): fingers lightly curled."""
-        from mjx_chop.scene.keyframe import PREGRIP, PREGRIP_TRIFINGER, is_flexion
-
         frac = PREGRIP_TRIFINGER if self.info.hand.name == "trifinger" else PREGRIP
         q = np.zeros(len(self.kin.joint_names))
         for i, j in enumerate(self.kin.joint_names):
@@ -161,9 +160,35 @@ class GripIK:
         return StyleArrays(jnp.asarray(c > 0, jnp.float32), jnp.asarray(np.maximum(c - 1, 0), jnp.int32))
 
     def default_x(self, style: Style) -> np.ndarray:
-        """(N,) default contact positions for a style (entries of non-touching fingers unused)."""
+        """(N,) default contact positions (m) for a style (entries of non-touching fingers unused):
+        the shipped grip's x where ``scene/data/grip_<hand>.json`` solves this style on this
+        layout at a chosen x (``x_chosen``: made with ``mjx-chop keyframes --x``; the tri-finger
+        grip, whose projection drops a stick), else the T-pose projection ``x_default``."""
         c = np.asarray(style.contacts)
-        return self.x_default[np.arange(len(c)), np.maximum(c - 1, 0)]
+        x = self.x_default[np.arange(len(c)), np.maximum(c - 1, 0)]
+        shipped = self._shipped_x.get(tuple(int(v) for v in c))
+        return x if shipped is None else np.where(c > 0, shipped, x)
+
+    @functools.cached_property
+    def _shipped_x(self) -> dict[tuple[int, ...], np.ndarray]:
+        """{contacts: (N,) x m} of the hand's shipped grip, empty when there is none, when its x
+        is the projection (not ``x_chosen``) or when this IK's layout is not the one the shipped
+        grip was solved on."""
+        data = load_grip_data(self.info.hand.name)
+        default = default_stick_layout(self.info)
+        if data is None or not data.get("x_chosen", False) or not (np.allclose(self.layout.rear, default.rear)
+                                                     and np.allclose(self.layout.axis, default.axis)):
+            return {}
+        contacts = tuple(int(v) for v in data["style"].split(","))
+        if len(contacts) != len(self.fingers):
+            raise ConfigError(f"shipped grip of the {self.info.hand.name} hand has style {data['style']!r}, "
+                              f"not one entry per finger of {self.fingers}")
+        x = np.array([data.get("x_m", {}).get(f, np.nan) for f in self.fingers], float)
+        touching = np.asarray(contacts) > 0
+        if not np.all(np.isfinite(x[touching])):
+            raise ConfigError(f"shipped grip of the {self.info.hand.name} hand lacks x_m for a touching finger: "
+                              f"{data.get('x_m')}")
+        return {contacts: np.where(touching, x, 0.0)}
 
     def check_x(self, style: Style, x: np.ndarray) -> np.ndarray:
         """Validate a candidate x (N,) or (B, N); errors name the bad value and the range."""
