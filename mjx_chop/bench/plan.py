@@ -15,7 +15,11 @@ from mjx_chop.planner.tasks import generate
 
 
 OBSTACLE_RADIUS = 0.015  # m
-TASK_QUERIES, TASK_CHUNK = 256, 128  # batched planning of the relocation task distribution (128 per call: 204–218 plans/s vs 186–200 at 64 and 165–199 at 256, grid line search, 512 queries)
+# batched planning of the relocation task distribution (128 per call: 204–218 plans/s vs 186–200 at
+# 64 and 165–199 at 256, grid line search, 512 queries); 512 queries time three calls after the
+# compiling one (the one timed call of 256 queries gave 70 plans/s at 84e0556 where 512 gave
+# 161–194 on the same VM at 880b9aa)
+TASK_QUERIES, TASK_CHUNK = 512, 128
 
 
 def obstacle_beside(xy, tgt) -> list[float]:
