@@ -57,6 +57,17 @@ def maneuver_scene(noslip_iterations: int = 10) -> SceneConfig:
     return SceneConfig(table=False, objects=(), contact_set="tips", noslip_iterations=noslip_iterations, hand_kv=0.5)
 
 
+# m of fingertip press per hand where the default (``TrackingConfig.press``) drops a stick: the
+# tri-finger grip at its shipped x settles with both sticks within 5.4 mm of the layout at 3 mm
+# (every maneuver's arm pose) and pushes stick 1 out at 6 and 12 mm (notes of issue 13).
+HAND_PRESS = {"trifinger": 0.003}
+
+
+def grip_press(morphology: str) -> float:
+    """The fingertip press (m) the grip task uses on ``morphology``'s hand."""
+    return HAND_PRESS.get(morphology, TrackingConfig.press)
+
+
 # error → scale: hand ‖q_hand − q̃_hand‖ (rad), chop_pos Σ_i ‖p_i − p̃_i‖ (m), chop_rot Σ_i Θ_i (rad),
 # contact Σ_i d_i (m). SPEC §5: 10, 40, 10, 10.
 REWARD_SCALES = {"hand": 10.0, "chop_pos": 40.0, "chop_rot": 10.0, "contact": 10.0}
