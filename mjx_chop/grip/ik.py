@@ -32,7 +32,7 @@ import optax
 from mjx_chop.barrier import clog as barrier_clog
 from mjx_chop.errors import ConfigError
 from mjx_chop.grip.geometry import HandKinematics, capsule_distance, closest_on_segment
-from mjx_chop.grip.styles import Style
+from mjx_chop.grip.styles import Style, parse_style
 from mjx_chop.scene.builder import SceneInfo
 from mjx_chop.scene.keyframe import PREGRIP, PREGRIP_TRIFINGER, is_flexion, load_grip_data
 from mjx_chop.scene.layout import StickLayout, default_stick_layout
@@ -179,10 +179,7 @@ class GripIK:
         if data is None or not data.get("x_chosen", False) or not (np.allclose(self.layout.rear, default.rear)
                                                      and np.allclose(self.layout.axis, default.axis)):
             return {}
-        contacts = tuple(int(v) for v in data["style"].split(","))
-        if len(contacts) != len(self.fingers):
-            raise ConfigError(f"shipped grip of the {self.info.hand.name} hand has style {data['style']!r}, "
-                              f"not one entry per finger of {self.fingers}")
+        contacts = parse_style(data["style"], len(self.fingers)).contacts
         x = np.array([data.get("x_m", {}).get(f, np.nan) for f in self.fingers], float)
         touching = np.asarray(contacts) > 0
         if not np.all(np.isfinite(x[touching])):
