@@ -284,14 +284,14 @@ def _grip_config(args: argparse.Namespace, style: str, seed: int | None = None):
     ppo = budget(args.budget)
     if args.epochs is not None:
         ppo = dataclasses.replace(ppo, num_epochs=args.epochs)
-    from mjx_chop.control.tracking import grip_press, maneuver_scene
+    from mjx_chop.control.tracking import GRIP_PRESSES, maneuver_scene
 
     scene = maneuver_scene()
     if args.hand != scene.morphology:
         scene = dataclasses.replace(scene, morphology=args.hand)
         scene.validate()
     return make_run_config(style, args.budget, args.seed if seed is None else seed, bo=bo, ppo=ppo,
-                           tracking=TrackingConfig(scene=scene, impl=args.impl, press=grip_press(scene.morphology)),
+                           tracking=TrackingConfig(scene=scene, impl=args.impl, press_candidates=GRIP_PRESSES),
                            hand_reference=args.hand_reference)
 
 

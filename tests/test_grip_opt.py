@@ -211,36 +211,37 @@ def test_style_comparison_reports_every_seed_and_ranks_by_the_mean(tmp_path) -> 
     assert (tmp_path / "comparison.png").exists() and "0.700000 0.100000" in (tmp_path / "comparison.csv").read_text()
 
 
-def test_trifinger_grip_settles_with_its_press() -> None:
-    """The tri-finger grip at its shipped x settles in every maneuver's arm pose with both stick
-    centres within SETTLED_MAX of the layout under the grip task's press for that hand
-    (``grip_press``); the five-finger press (12 mm) pushes stick 1 away (measured 18–21 mm, and
-    out of the hand with the optimized XLA build, where the BO then scored 0)."""
-    import mujoco
+def test_choose_press_keeps_the_press_that_settles_the_grip() -> None:
+    """The grip task settles each grip at every press of ``GRIP_PRESSES`` and keeps the one with
+    the smallest worst stick offset. The tri-finger grip at its shipped x: 12 mm pushes stick 1
+    away (measured 18–21 mm with the tests' XLA build, out of the hand with the optimized one,
+    where the BO then scored 0), 3 mm holds both within 3.1–5.4 mm; the choice is that press, its
+    offsets are the smallest tried, and the Grip carries it."""
+    import jax.numpy as jnp
 
-    from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, grip_press, maneuver_scene, settle_grip
+    from mjx_chop.control.tracking import GRIP_PRESSES, TrackingConfig, TrackingEnv, choose_press, make_grip, maneuver_scene
     from mjx_chop.grip.ik import GripIK
     from mjx_chop.grip.styles import parse_style
-    from mjx_chop.scene.builder import STICK_NAMES
 
-    settled_max, pushed_min = 0.007, 0.015  # m (measured 2.3–5.4 mm at 3 mm of press)
-    env = TrackingEnv(TrackingConfig(scene=dataclasses.replace(maneuver_scene(), morphology="trifinger")))
+    settled_max, pushed_min = 0.007, 0.015  # m
+    scene = dataclasses.replace(maneuver_scene(), morphology="trifinger")
+    env = TrackingEnv(TrackingConfig(scene=scene, press_candidates=GRIP_PRESSES))
     ik = GripIK(env.mj_model, env.info)
     style = parse_style("1,1,2", 3)
-    res = ik.solve_batch(np.asarray(ik.default_x(style)[None], np.float32),
-                         jax.tree.map(lambda a: a[None], ik.style_arrays(style)))
-    m, d = env.mj_model, mujoco.MjData(env.mj_model)
-    layout = np.stack([env.layout.centre(k) for k in range(2)])
-
-    def offsets(press: float) -> np.ndarray:  # (maneuvers, 2) m
-        out = []
-        for arm_q in np.asarray(env.arm_q):
-            d.qpos[:], _ = settle_grip(env, style, np.asarray(res.q[0]), arm_q, press, True)
-            mujoco.mj_forward(m, d)
-            pos = np.stack([d.sensor(f"{s}_pos").data for s in STICK_NAMES])
-            out.append(np.linalg.norm(pos - layout, axis=1))
-        return np.asarray(out)
-
-    held = offsets(grip_press("trifinger"))
-    assert np.all(held < settled_max), held
-    assert np.all(offsets(TrackingConfig.press)[:, 0] > pushed_min)
+    sa = jax.tree.map(lambda a: a[None], ik.style_arrays(style))
+    x = np.asarray(ik.default_x(style)[None], np.float32)
+    res = ik.solve_batch(x, sa)
+    q_hand = np.asarray(res.q[0])
+    chosen = choose_press(env, style, q_hand)
+    tried = dict(chosen.tried)
+    assert set(tried) == set(GRIP_PRESSES)
+    assert tried[0.012] > pushed_min, tried
+    assert chosen.worst_offset == min(tried.values()) and chosen.worst_offset < settled_max, tried
+    assert chosen.press != 0.012 and chosen.offsets.shape == (len(env.config.maneuvers), 2)
+    # without candidates the config's press is used as it is
+    fixed = choose_press(TrackingEnv(TrackingConfig(scene=scene)), style, q_hand)
+    assert fixed.press == TrackingConfig.press and fixed.worst_offset > pushed_min and fixed.tried == ()
+    pts = np.asarray(ik.contact_points(jnp.asarray(x[0]), res.theta[0], jax.tree.map(lambda a: a[0], sa)))
+    grip = make_grip(env, style, q_hand, pts)
+    np.testing.assert_allclose(np.asarray(grip.press), chosen.press)
+    assert np.all(np.asarray(grip.valid) == 1.0)

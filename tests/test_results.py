@@ -26,6 +26,8 @@ def _plain(x):
 # SceneConfig fields added after a result was made, with the value the code that made it used
 # (today's defaults: a result without them ran exactly as today's default scene).
 SCENE_FIELDS_ADDED = {"integrator": "implicitfast", "object_armature": 0.0}
+# The same for TrackingConfig (recognised by its ``lost_grip_distance``).
+TRACKING_FIELDS_ADDED = {"press_candidates": []}
 
 
 def _recorded(config):
@@ -34,6 +36,9 @@ def _recorded(config):
         out = {k: _recorded(v) for k, v in config.items()}
         if "sim_dt" in out and "noslip_iterations" in out:  # a SceneConfig
             for k, v in SCENE_FIELDS_ADDED.items():
+                out.setdefault(k, v)
+        if "lost_grip_distance" in out and "press" in out:  # a TrackingConfig
+            for k, v in TRACKING_FIELDS_ADDED.items():
                 out.setdefault(k, v)
         return out
     if isinstance(config, list):
@@ -45,6 +50,9 @@ def test_added_scene_fields_default_to_what_older_results_ran() -> None:
     from mjx_chop.scene import SceneConfig
 
     assert {k: getattr(SceneConfig(), k) for k in SCENE_FIELDS_ADDED} == SCENE_FIELDS_ADDED
+    from mjx_chop.control.tracking import TrackingConfig
+
+    assert _plain({k: getattr(TrackingConfig(), k) for k in TRACKING_FIELDS_ADDED}) == TRACKING_FIELDS_ADDED
 
 
 @pytest.mark.parametrize("path", FILES, ids=[os.path.relpath(p, RESULTS) for p in FILES])

@@ -57,15 +57,12 @@ def maneuver_scene(noslip_iterations: int = 10) -> SceneConfig:
     return SceneConfig(table=False, objects=(), contact_set="tips", noslip_iterations=noslip_iterations, hand_kv=0.5)
 
 
-# m of fingertip press per hand where the default (``TrackingConfig.press``) drops a stick: the
-# tri-finger grip at its shipped x settles with both sticks within 5.4 mm of the layout at 3 mm
-# (every maneuver's arm pose) and pushes stick 1 out at 6 and 12 mm (notes of issue 13).
-HAND_PRESS = {"trifinger": 0.003}
-
-
-def grip_press(morphology: str) -> float:
-    """The fingertip press (m) the grip task uses on ``morphology``'s hand."""
-    return HAND_PRESS.get(morphology, TrackingConfig.press)
+# m: the presses the grip task settles every candidate grip at, keeping the one that holds it
+# closest to the layout (``TrackingConfig.press_candidates``, ``choose_press``). No single press
+# holds every style and hand: at the default x the standard style's sticks settle 14/5 mm from the
+# layout at 12 mm and 3/2 mm at 3 mm; the forsaken-pinky's lower stick and the tri-finger's upper
+# one leave the hand at 12 mm (notes of issue 13).
+GRIP_PRESSES = (0.0, 0.003, 0.006, 0.012)
 
 
 # error → scale: hand ‖q_hand − q̃_hand‖ (rad), chop_pos Σ_i ‖p_i − p̃_i‖ (m), chop_rot Σ_i Θ_i (rad),
@@ -98,6 +95,9 @@ class TrackingConfig:
     touch_scale: float = 0.1  # observation scale of touch forces (1/N)
     press: float = 0.012  # m the PD targets push each fingertip into its stick (0.003/0.006 dropped
     # the standard grip's lower stick in some maneuver with zero actions; 0.012 held all three)
+    press_candidates: tuple[float, ...] = ()  # m; non-empty: each grip settles at each of these
+    # presses and keeps the one whose worst stick-centre offset from the layout (over the
+    # maneuvers) is smallest, instead of ``press`` (``choose_press``)
     settle_grip: bool = True  # True: start from the grip settled passively (weld + soft release)
     # in native MuJoCo; False: start from the IK pose itself, the policy has to establish the grip
 
@@ -118,6 +118,9 @@ class TrackingConfig:
         for k, v in self.reward_scales.items():
             if not v >= 0:
                 raise ConfigError(f"reward_scales[{k!r}]={v!r} must be ≥ 0")
+        if not self.press >= 0 or not all(p >= 0 for p in self.press_candidates):
+            raise ConfigError(f"press={self.press!r}, press_candidates={self.press_candidates!r}: presses are "
+                              "m into the stick and must be ≥ 0")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -130,6 +133,7 @@ class TrackingConfig:
         d = dict(d)
         scene = SceneConfig.from_dict(d.pop("scene"))
         maneuvers = tuple(Maneuver(**{**m, "arm_offset": tuple(m["arm_offset"])}) for m in d.pop("maneuvers"))
+        d["press_candidates"] = tuple(d.get("press_candidates", ()))
         return cls(scene=scene, maneuvers=maneuvers, **d)
 
 
@@ -148,7 +152,8 @@ class Grip:
     ``contact_stick`` (F,) int: 0 = upper, 1 = lower; ``contact_mask`` (F,): 1 where touching;
     ``drive`` (M, T+pad, n_hand): δq(t) rad, the hand PD-target offsets of an open-loop motion that
     opens the sticks (the physical opening's search, ``control/opening.py``); the trainer's
-    imitation warm start demonstrates it (``PPOConfig.imitation_steps``). Zeros: no drive.
+    imitation warm start demonstrates it (``PPOConfig.imitation_steps``). Zeros: no drive;
+    ``press`` (M,) m: the fingertip press the grip settled at (``choose_press``).
     """
 
     init_qpos: jax.Array
@@ -161,6 +166,7 @@ class Grip:
     contact_stick: jax.Array
     contact_mask: jax.Array
     drive: jax.Array
+    press: jax.Array
 
 
 class HandTaskEnv:
@@ -275,7 +281,7 @@ class TrackingEnv(HandTaskEnv):
                     q_hand_ref=z((m, n, len(self.info.hand_joints))), ref_stick_pos=z((m, n, 2, 3)),
                     ref_stick_quat=z((m, n, 2, 4)), valid=z((m,)), contact_local=z((f, 3)),
                     contact_stick=z((f,), jnp.int32), contact_mask=z((f,)),
-                    drive=z((m, n, len(self.info.hand_joints))))
+                    drive=z((m, n, len(self.info.hand_joints))), press=z((m,)))
 
     # ------------------------------------------------------------------ pure pieces
     @staticmethod
@@ -425,18 +431,13 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
     from mjx_chop.grip.maneuvers import opening_angles, pair_trajectory
 
     c = env.config
-    m = env.mj_model
-    d = mujoco.MjData(m)
     layout_pos = np.stack([env.layout.centre(k) for k in range(2)])
     n_ref = env.n_ref
+    settled = choose_press(env, style, q_hand)
     init, ctrl_base, q_ref, ref_pos, ref_quat, valid = [], [], [], [], [], []
-    for man, arm_q in zip(c.maneuvers, np.asarray(env.arm_q)):
-        qpos, ctrl = settle_grip(env, style, q_hand, arm_q, c.press, c.settle_grip)
-        d.qpos[:] = qpos
-        mujoco.mj_forward(m, d)
-        pos = np.stack([d.sensor(f"{s}_pos").data.copy() for s in STICK_NAMES])
-        quat = np.stack([d.sensor(f"{s}_quat").data.copy() for s in STICK_NAMES])
-        ok = np.all(np.isfinite(pos)) and np.max(np.linalg.norm(pos - layout_pos, axis=1)) < c.lost_grip_distance
+    for man, qpos, ctrl, pos, quat, offset in zip(c.maneuvers, settled.qpos, settled.ctrl, settled.stick_pos,
+                                                  settled.stick_quat, settled.offsets):
+        ok = bool(np.all(offset < c.lost_grip_distance))
         if not ok:  # keep finite, harmless references; the start is marked invalid
             pos = layout_pos
             quat = np.stack([frame_quat(env.layout.axis[k], np.array([0.0, 0.0, 1.0])) for k in range(2)])
@@ -464,7 +465,66 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         contact_stick=jnp.asarray(stick, jnp.int32),
         contact_mask=jnp.asarray(mask, f32),
         drive=jnp.zeros((len(c.maneuvers), n_ref, len(q_hand)), f32),
+        press=jnp.full((len(c.maneuvers),), settled.press, f32),
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class SettledGrip:
+    """A grip settled in every maneuver's arm pose at one press (host-side numpy, M maneuvers).
+
+    ``press`` m; ``qpos`` (M, nq); ``ctrl`` (M, nu) PD targets (rad); ``stick_pos`` (M, 2, 3) m and
+    ``stick_quat`` (M, 2, 4): the settled sticks' centres and frames (world); ``offsets`` (M, 2) m:
+    each stick centre's distance from the layout (inf where the state is not finite); ``tried``:
+    (press, worst offset) of every press ``choose_press`` settled."""
+
+    press: float
+    qpos: np.ndarray
+    ctrl: np.ndarray
+    stick_pos: np.ndarray
+    stick_quat: np.ndarray
+    offsets: np.ndarray
+    tried: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def worst_offset(self) -> float:
+        return float(np.max(self.offsets))
+
+
+def settle_maneuvers(env: HandTaskEnv, style, q_hand: np.ndarray, press: float) -> SettledGrip:
+    """Host-side: ``settle_grip`` of the IK hand pose ``q_hand`` (n_hand,) rad in each maneuver's
+    arm pose (``env.arm_q``) at ``press`` m, with the settled sticks measured."""
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    layout_pos = np.stack([env.layout.centre(k) for k in range(2)])
+    out = {k: [] for k in ("qpos", "ctrl", "stick_pos", "stick_quat", "offsets")}
+    for arm_q in np.asarray(env.arm_q):
+        qpos, ctrl = settle_grip(env, style, q_hand, arm_q, press, env.config.settle_grip)
+        d.qpos[:] = qpos
+        mujoco.mj_forward(m, d)
+        pos = np.stack([d.sensor(f"{s}_pos").data.copy() for s in STICK_NAMES])
+        offsets = np.linalg.norm(pos - layout_pos, axis=1)
+        out["qpos"].append(qpos)
+        out["ctrl"].append(ctrl)
+        out["stick_pos"].append(pos)
+        out["stick_quat"].append(np.stack([d.sensor(f"{s}_quat").data.copy() for s in STICK_NAMES]))
+        out["offsets"].append(np.where(np.isfinite(offsets), offsets, np.inf))
+    return SettledGrip(press=float(press), **{k: np.stack(v) for k, v in out.items()})
+
+
+def choose_press(env: HandTaskEnv, style, q_hand: np.ndarray) -> SettledGrip:
+    """Host-side: the grip settled at ``env.config.press``, or, where ``press_candidates`` is
+    non-empty, at the candidate whose worst stick-centre offset over the maneuvers is smallest
+    (ties: the earlier candidate). Which press holds a grip depends on the style and the pose: at
+    the standard hand's default x, 12 mm leaves the standard style's sticks 14/5 mm from the
+    layout and 3 mm 3/2 mm (and its 16-epoch score rose from 0.28 to 0.44), while 3–12 mm push the
+    forsaken-pinky's lower stick out of the hand (notes of issue 13)."""
+    c = env.config
+    if not c.press_candidates:
+        return settle_maneuvers(env, style, q_hand, c.press)
+    tried = [settle_maneuvers(env, style, q_hand, p) for p in c.press_candidates]
+    best = min(tried, key=lambda g: g.worst_offset)  # min keeps the first of equals
+    return dataclasses.replace(best, tried=tuple((g.press, g.worst_offset) for g in tried))
 
 
 def settle_grip(env: HandTaskEnv, style, q_hand: np.ndarray, arm_q: np.ndarray, press: float,

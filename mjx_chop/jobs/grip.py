@@ -287,6 +287,7 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
                 "survived_steps": [float(v) for v in ev.survived[i]],
                 "terms": {k: [float(x) for x in v[i]] for k, v in ev.terms.items()},
                 "ik_residual_max_m": float(np.max(ik.residual[i])),
+                "press_m": float(np.asarray(grip.press)[i, 0]),
                 "ik_reached": bool(np.all(ik.residual[i][touching] < REACHED)),
                 "q_hand": [float(v) for v in ik.q[i]],
                 "seconds": seconds / q,
@@ -300,8 +301,8 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
                 if writer:
                     _save_best(out_dir, ts, i, ev, record)
             log(f"[{record['k']}/{total}] score {record['score']:.5f}  best {best_before:.5f}  "
-                f"x={np.round(xs[i][touching], 3).tolist()}  survived {record['survived_steps']}  "
-                f"{seconds / q:.0f} s")
+                f"x={np.round(xs[i][touching], 3).tolist()}  press {record['press_m'] * 1000:.0f} mm  "
+                f"survived {record['survived_steps']}  {seconds / q:.0f} s")
         if writer:
             atomic_write_text(os.path.join(out_dir, CHECKPOINT),
                                json.dumps({"config": config.to_dict(), "history": history}))
@@ -338,12 +339,13 @@ def write_artifacts(config: GripRunConfig, out_dir: str, history: list[dict], pi
     with open(os.path.join(out_dir, "history.csv.tmp"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["k", *[f"x_{n}" for n in fingers], "score", *[f"score_{m.name}" for m in config.tracking.maneuvers],
-                    *[f"survived_{m.name}" for m in config.tracking.maneuvers], "ik_residual_max_m", "seconds",
-                    "samples_per_s"])
+                    *[f"survived_{m.name}" for m in config.tracking.maneuvers], "ik_residual_max_m", "press_m",
+                    "seconds", "samples_per_s"])
         for h in history:
             w.writerow([h["k"], *[f"{v:.5f}" for v in h["x"]], f"{h['score']:.6f}",
                         *[f"{v:.6f}" for v in h["per_maneuver"]], *h["survived_steps"],
-                        f"{h['ik_residual_max_m']:.6f}", f"{h['seconds']:.1f}", f"{h['samples_per_s']:.0f}"])
+                        f"{h['ik_residual_max_m']:.6f}", f"{h.get('press_m', float('nan')):.4f}",
+                        f"{h['seconds']:.1f}", f"{h['samples_per_s']:.0f}"])
     os.replace(os.path.join(out_dir, "history.csv.tmp"), os.path.join(out_dir, "history.csv"))
     plot_learning_curves(history, os.path.join(out_dir, "learning_curves.png"), title=f"style ({config.style})",
                          samples_per_epoch=config.resolved_ppo().samples_per_epoch)
