@@ -93,8 +93,8 @@ class TrackingConfig:
     lost_grip_angle: float = 0.5  # rad, stick orientation from its reference
     max_qvel: float = 200.0
     touch_scale: float = 0.1  # observation scale of touch forces (1/N)
-    press: float = 0.012  # m the PD targets push each fingertip into its stick (0.003/0.006 dropped
-    # the standard grip's lower stick in some maneuver with zero actions; 0.012 held all three)
+    press: float = 0.012  # m the PD targets push each fingertip into its stick (the default of the
+    # tracking-learns, sweep and grip-robustness runs; the grip BO chooses per grip, below)
     press_candidates: tuple[float, ...] = ()  # m; non-empty: each grip settles at each of these
     # presses and keeps the one whose worst stick-centre offset from the layout (over the
     # maneuvers) is smallest, instead of ``press`` (``choose_press``)
