@@ -153,7 +153,7 @@ class Grip:
     ``drive`` (M, T+pad, n_hand): δq(t) rad, the hand PD-target offsets of an open-loop motion that
     opens the sticks (the physical opening's search, ``control/opening.py``); the trainer's
     imitation warm start demonstrates it (``PPOConfig.imitation_steps``). Zeros: no drive;
-    ``press`` (M,) m: the fingertip press the grip settled at (``choose_press``).
+    ``press`` () m: the fingertip press the grip settled at in every maneuver (``choose_press``).
     """
 
     init_qpos: jax.Array
@@ -281,7 +281,7 @@ class TrackingEnv(HandTaskEnv):
                     q_hand_ref=z((m, n, len(self.info.hand_joints))), ref_stick_pos=z((m, n, 2, 3)),
                     ref_stick_quat=z((m, n, 2, 4)), valid=z((m,)), contact_local=z((f, 3)),
                     contact_stick=z((f,), jnp.int32), contact_mask=z((f,)),
-                    drive=z((m, n, len(self.info.hand_joints))), press=z((m,)))
+                    drive=z((m, n, len(self.info.hand_joints))), press=z(()))
 
     # ------------------------------------------------------------------ pure pieces
     @staticmethod
@@ -465,7 +465,7 @@ def make_grip(env: TrackingEnv, style, q_hand: np.ndarray, contact_points_palm: 
         contact_stick=jnp.asarray(stick, jnp.int32),
         contact_mask=jnp.asarray(mask, f32),
         drive=jnp.zeros((len(c.maneuvers), n_ref, len(q_hand)), f32),
-        press=jnp.full((len(c.maneuvers),), settled.press, f32),
+        press=jnp.asarray(settled.press, f32),
     )
 
 

@@ -287,7 +287,7 @@ def run_grip(config: GripRunConfig, out_dir: str, overwrite: bool = False, stop_
                 "survived_steps": [float(v) for v in ev.survived[i]],
                 "terms": {k: [float(x) for x in v[i]] for k, v in ev.terms.items()},
                 "ik_residual_max_m": float(np.max(ik.residual[i])),
-                "press_m": float(np.asarray(grip.press)[i, 0]),
+                "press_m": float(np.asarray(grip.press)[i]),
                 "ik_reached": bool(np.all(ik.residual[i][touching] < REACHED)),
                 "q_hand": [float(v) for v in ik.q[i]],
                 "seconds": seconds / q,
