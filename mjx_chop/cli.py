@@ -490,8 +490,11 @@ def cmd_relocate(args: argparse.Namespace) -> int:
     rec = relocate.run_relocate(cfg, out, results, overwrite=args.overwrite, command=_command(),
                                 stop_after=args.stop_after, sequences=args.sequences)
     if "policy_success" in rec:
+        carried = "".join(f", {who} carried {share:.2f}" for who, share in
+                          (("policy", rec.get("policy_carried_share")), ("open loop", rec.get("open_loop_carried_share")))
+                          if share is not None)
         print(f"success on {rec['tasks']} held-out tasks: policy {rec['policy_success']:.2f}, open-loop plan "
-              f"{rec['open_loop_success']:.2f} ({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); "
+              f"{rec['open_loop_success']:.2f}{carried} ({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); "
               f"written {results}")
     return 0
 

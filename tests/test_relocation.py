@@ -18,6 +18,7 @@ from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, Reloca
 from mjx_chop.errors import ConfigError
 from mjx_chop.planner.arm_ik import forward
 from mjx_chop.planner.grasp import KINDS
+from mjx_chop.planner.plan import PHASES
 from mjx_chop.rotations import mat_to_quat, quat_mul
 from mjx_chop.scene.builder import STICK_NAMES
 
@@ -170,6 +171,78 @@ def test_success_rule(env, tasks) -> None:
     assert judge(env, tasks, played)["success"].tolist() == [False, False]
 
 
+def _lifting_plans(env: RelocationEnv, grip: RelocationGrip, lift: float) -> dict[str, np.ndarray]:
+    """``_plans`` with phases (approach to step 10, grasp to 15, then the carry) and the object
+    raised by ``lift`` m at step 20 of the carry (a triangle from 15 to 25)."""
+    plans = _plans(env, grip)
+    phase = np.full(L, PHASES.index("relocate"))
+    phase[:10], phase[10:15] = PHASES.index("approach"), PHASES.index("grasp")
+    plans["phase"] = np.tile(phase, (2, 1))
+    up = lift * np.clip(1.0 - np.abs(np.arange(L) - 20) / 5.0, 0.0, None)
+    plans["object_pos"] = plans["object_pos"].copy()
+    plans["object_pos"][:, :, 2] += up
+    return plans
+
+
+def test_carried_rule(env) -> None:
+    """Carried: at the plan's highest point of the carry the object is up by at least half the
+    planned lift; not judged where the plan lifts it less than 3 mm."""
+    from mjx_chop.control.relocation import CARRIED_SHARE_OF_LIFT, CARRY_JUDGED_LIFT
+
+    grip = _grip(env)
+    steps = L + env.config.settle_steps
+    for lift, judged in ((0.01, True), (0.5 * CARRY_JUDGED_LIFT, False)):
+        bank = make_tasks(env, grip, _lifting_plans(env, grip, lift), jax.random.key(0))
+        planned = np.asarray(bank.object_pos)[:, 1:steps + 1].swapaxes(0, 1)  # step j holds t = j + 1
+        pos = planned.copy()
+        pos[:, 1, 2] = env.rest_z + (CARRIED_SHARE_OF_LIFT - 0.1) * lift  # task 1 stays low (pushed)
+        played = {"object_pos": pos, "object_speed": np.zeros((steps, 2)), "reward": np.ones((steps, 2))}
+        v = judge(env, bank, played)
+        assert v["carry_judged"].tolist() == [judged, judged]
+        assert v["carried"].tolist() == ([True, False] if judged else [False, False])
+        if judged:
+            np.testing.assert_allclose(v["planned_carry_height_m"], lift, rtol=1e-4)
+            np.testing.assert_allclose(v["carry_height_m"], [lift, (CARRIED_SHARE_OF_LIFT - 0.1) * lift], rtol=1e-4)
+
+
+def test_grasp_window_replays_the_env_targets(env) -> None:
+    """The closing refinement's replay (``grasp_window`` + ``window_controls``) sets what the env
+    sets at zero action over each grasp, starts where the open-loop play is at the grasp's
+    first step, and moves only the closing part when w changes."""
+    from mjx_chop.control.relocation import grasp_window, play_tasks, window_controls
+
+    rng = np.random.default_rng(1)
+    w = rng.normal(0, 0.01, env.action_size)
+    grip = dataclasses.replace(_grip(env), direction=rng.normal(0, 0.01, env.action_size),
+                               drive_phi=np.array([-1.0, 0.0, 0.1]), drive_scale=np.array([-10.0, 0.0, 1.0]),
+                               close_direction=w, close_span=0.04)
+    plans = _lifting_plans(env, grip, 0.01)
+    phi = np.concatenate([np.linspace(0.0, 0.1, 11), np.linspace(0.1, 0.06, 5)[1:], np.full(L - 15, 0.06)])
+    plans["phi"] = np.tile(phi, (2, 1))
+    horizon = 12
+    win = grasp_window(env, grip, plans, 0.007, 0.2, horizon)
+    bank = make_tasks(env, grip, plans, jax.random.key(0))
+    ctrl = jax.vmap(lambda k, t: env.ctrl(jnp.zeros(env.action_size), bank, k, t))
+    k, t = np.meshgrid(np.arange(2), 10 + np.arange(horizon), indexing="ij")
+    want = np.asarray(ctrl(jnp.asarray(k.ravel()), jnp.asarray(t.ravel()))).reshape(2, horizon, -1)
+    same = window_controls(env, win, w[None])[0]
+    np.testing.assert_allclose(same, want, atol=1e-5)
+    other = window_controls(env, win, 3.0 * w[None])[0]
+    hand = np.asarray(env.hand_actuators)
+    lo, hi = env.mj_model.actuator_ctrlrange[hand, 0], env.mj_model.actuator_ctrlrange[hand, 1]
+    free = (other[..., hand] > lo) & (other[..., hand] < hi) & (same[..., hand] > lo) & (same[..., hand] < hi)
+    assert free.mean() > 0.8  # (a few keyframe targets sit at their range)
+    np.testing.assert_allclose(((other - same)[..., hand])[free], (win.closing[..., None] * 2.0 * w)[free], atol=1e-5)
+    assert np.all(other[..., np.asarray(env.arm_actuators)] == same[..., np.asarray(env.arm_actuators)])
+    assert win.closing[:, -1].tolist() == pytest.approx([1.0, 1.0])  # (0.1 − 0.06) / span
+    played = jax.jit(lambda tk: play_tasks(env, tk, None, 9))(bank)
+    np.testing.assert_allclose(win.start_qpos, np.asarray(played["qpos"])[8], atol=1e-7)
+    assert win.carry_step.tolist() == [5, 5]
+    np.testing.assert_allclose(win.want_gap, 0.007 + 0.2 * 0.06)
+    with pytest.raises(ConfigError, match="steps after its grasp"):
+        grasp_window(env, grip, plans, 0.007, 0.2, 1000)
+
+
 def test_one_compile_for_any_bank_and_curriculum(env, tasks) -> None:
     """Other starts, another episode length and other plans are data: one compile."""
     step = jax.jit(env.step)
@@ -205,7 +278,8 @@ def test_refusals(env) -> None:
     # a run folder written before the integrator, armature and re-timing fields existed is read
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
-    for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s"):
+    for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
+              "close_refine_tasks"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale"):
@@ -215,6 +289,12 @@ def test_refusals(env) -> None:
             legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
+    assert legacy.close_refine_tasks == 0
+    with pytest.raises(ConfigError, match="close_refine_tasks=-1"):
+        RelocateRunConfig(close_refine_tasks=-1).validate()
+    with pytest.raises(ConfigError, match="needs calibrate_drive"):
+        RelocateRunConfig(calibrate_drive=False).validate()
+    RelocateRunConfig(calibrate_drive=False, close_refine_tasks=0).validate()
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
     # a removed option reads when it held its no-op value, and is refused otherwise
     removed = RelocateRunConfig().to_dict()

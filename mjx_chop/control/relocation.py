@@ -61,6 +61,10 @@ from mjx_chop.sim.params import PhysicsParams
 # error → scale (SPEC §5): hand 10 (rad), chop_pos 40 (m), chop_rot 10 (rad), obj_pos 40 (m),
 # obj_rot 10 (rad), contact 10 (m).
 REWARD_SCALES = {"hand": 10.0, "chop_pos": 40.0, "chop_rot": 10.0, "obj_pos": 40.0, "obj_rot": 10.0, "contact": 10.0}
+# ``judge``: a task's object counts as carried (not pushed) when, at the plan's highest point of the
+# carry, it is up by at least this share of the planned lift; judged where the plan lifts ≥ 3 mm.
+CARRIED_SHARE_OF_LIFT = 0.5
+CARRY_JUDGED_LIFT = 0.003  # m
 # Where the object waits while the grip settles (a table corner, far from the hand).
 PARK_XY = (0.45, 0.35)
 
@@ -560,12 +564,14 @@ def check_settled_grip(env: HandTaskEnv, style, qpos: np.ndarray, ctrl: np.ndarr
                      stick_overlap_m=overlap, tip_gap_m=float(np.linalg.norm(ends[0] - ends[1])))
 
 
-def full_state(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+def full_state(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, qvel: np.ndarray | None = None) -> np.ndarray:
     """The full physics state (``mjSTATE_FULLPHYSICS``, what ``mujoco.rollout`` starts from) at
-    rest at ``qpos`` (nq,) with targets ``ctrl`` (nu,)."""
+    ``qpos`` (nq,) with targets ``ctrl`` (nu,), at rest or moving at ``qvel`` (nv,)."""
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     d = mujoco.MjData(m)
     d.qpos[:] = qpos
+    if qvel is not None:
+        d.qvel[:] = qvel
     d.ctrl[:] = ctrl
     mujoco.mj_forward(m, d)
     state = np.zeros(mujoco.mj_stateSize(m, spec))
@@ -674,6 +680,145 @@ def search_close_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray,
     return best[0], closed(best[:1])[0, hand_q] - open_state[1:1 + m.nq][hand_q]
 
 
+class ClosingRefinement(NamedTuple):
+    """What ``refine_close_direction`` found: the closing direction w (n_hand,) rad, the hand's
+    displacement (n_hand,) rad one unit of it makes in the tasks (``RelocationGrip.close_dq``),
+    and the score's parts before (the given w) and after: median tip gap (m) and object error (m)
+    at the end of the horizon, and the mean score (−m)."""
+
+    close_direction: np.ndarray
+    close_dq: np.ndarray
+    record: dict
+
+
+class GraspWindow(NamedTuple):
+    """Each planned task's grasp, ready to replay with another closing direction (host side):
+    ``start_qpos`` (N, nq), ``start_qvel`` (N, nv) the open-loop play's state at t = g0 − 1 (g0
+    the grasp's first step); over the window t = g0 … g0 + H − 1: ``base`` (N, H, nu) the targets
+    without the hand's drive (arm servos as planned, hand at the pressed grip), ``opening``
+    (N, H, n_hand) and ``closing`` (N, H) the drive's parts (``drive_parts``); ``want_gap`` (N,) m
+    the plan's tip gap and ``want_object`` (N, 3) m its object at the window's end; ``carry_step``
+    (N,) the window's step where the carry starts."""
+
+    start_qpos: np.ndarray
+    start_qvel: np.ndarray
+    base: np.ndarray
+    opening: np.ndarray
+    closing: np.ndarray
+    want_gap: np.ndarray
+    want_object: np.ndarray
+    carry_step: np.ndarray
+
+
+def grasp_window(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], gap0: float,
+                 gap_per_rad: float, horizon: int) -> GraspWindow:
+    """The ``GraspWindow`` of every plan (leading N): the plan played open loop in physics from
+    t = 0 up to its grasp, then its targets over ``horizon`` control steps. ``gap0``,
+    ``gap_per_rad``: the planner's tip geometry (gap = gap0 + φ·gap_per_rad)."""
+    c = env.config
+    tasks = make_tasks(env, grip, plans, jax.random.key(0))
+    phase = np.asarray(tasks.phase)
+    grasp_start = np.argmax(phase == PHASES.index("grasp"), axis=1)
+    if np.any(grasp_start < 2) or np.any(grasp_start + horizon > phase.shape[1]):
+        raise ConfigError(f"every plan needs an approach and {horizon} steps after its grasp starts "
+                          f"(grasps start at steps {grasp_start.tolist()} of {phase.shape[1]})")
+    played = jax.jit(lambda tk: play_tasks(env, tk, None, int(np.max(grasp_start))))(tasks)
+    n = tasks.n_tasks
+    rows = np.arange(n)
+    window = grasp_start[:, None] + np.arange(horizon)[None]  # (N, H) control steps
+    phi = np.asarray(plans["phi"], np.float64)
+    phi = np.concatenate([phi, np.repeat(phi[:, -1:], horizon + c.drive_lead_steps, axis=1)], axis=1)
+    led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
+    opening, closing = drive_parts(grip, led)
+    if closing is None:
+        raise ConfigError("the grip has no closing direction (search_close_direction) to replay")
+    base = np.repeat(np.asarray(grip.ctrl, np.float64)[None, None], n, 0).repeat(horizon, 1)
+    base[..., np.asarray(env.arm_actuators)] = np.asarray(tasks.arm_target)[rows[:, None], window]
+    carry_start = np.argmax(phase == PHASES.index("relocate"), axis=1)
+    # played step j holds t = j + 1: index g0 − 2 is t = g0 − 1, from which the targets of t = g0 on play
+    return GraspWindow(np.asarray(played["qpos"], np.float64)[grasp_start - 2, rows],
+                       np.asarray(played["qvel"], np.float64)[grasp_start - 2, rows], base,
+                       opening[rows[:, None], window], closing[rows[:, None], window],
+                       gap0 + gap_per_rad * phi[rows, window[:, -1]],
+                       np.asarray(tasks.object_pos, np.float64)[rows, window[:, -1]],
+                       np.clip(carry_start - grasp_start, 0, horizon - 1))
+
+
+def window_controls(env: HandTaskEnv, win: GraspWindow, w: np.ndarray) -> np.ndarray:
+    """(P, N, H, nu) the targets of every task's grasp window with closing directions ``w``
+    (P, n_hand): what ``RelocationEnv.ctrl`` sets at zero action with w as the grip's."""
+    u = np.repeat(win.base[None], len(w), 0)
+    u[..., np.asarray(env.hand_actuators)] += drive_offsets(env, win.opening[None], win.closing[None],
+                                                            np.asarray(w)[:, None, None, :])
+    m = env.mj_model
+    return np.clip(u, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
+
+
+def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], gap0: float,
+                           gap_per_rad: float, horizon: int = 60, search=None, progress: bool = False
+                           ) -> ClosingRefinement:
+    """The closing direction w searched where the relocation uses it: each planned task's grasp
+    window (``grasp_window``: the open-loop play's state at its grasp, object between the opened
+    sticks, arm at the grasp pose; then ``horizon`` control steps of the plan's own targets, the
+    closing and the start of the carry) replayed with the drive's closing part along w (native
+    MuJoCo, ``mujoco.rollout``). Score per task, m (capped at 0.2; a lost stick scores the cap):
+    |tip gap − the plan's gap| + ‖object − the plan's object‖ at the window's end; the mean over
+    the tasks is maximized by cross-entropy (``search``, an ``OpeningSearch``) from the grip's w.
+    ``search_close_direction`` searches from one static grip at the planner's start pose: there
+    its w closed the tips to the plan's 22 mm, in the tasks to 30–37 mm (notes of issue 12)."""
+    from mujoco import rollout
+
+    from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
+
+    search = search or OpeningSearch(iterations=12, population=24, elite=5, init_std=0.05)
+    win = grasp_window(env, grip, plans, gap0, gap_per_rad, horizon)
+    m = env.mj_model
+    nsub = int(round(env.config.scene.ctrl_dt / m.opt.timestep))
+    n = len(win.want_gap)
+    rows = np.arange(n)
+    starts = np.stack([full_state(m, q, win.base[k, 0], qvel=v) for k, (q, v) in enumerate(zip(win.start_qpos, win.start_qvel))])
+    datas = [mujoco.MjData(m) for _ in range(2)]
+
+    def play(w: np.ndarray) -> np.ndarray:  # (P, n_hand) → qpos (P, N, H, nq) after each control step
+        u = window_controls(env, win, w).repeat(nsub, axis=2).reshape(len(w) * n, horizon * nsub, m.nu)
+        st, _ = rollout.rollout(m, datas, np.tile(starts, (len(w), 1)), u)
+        return st[:, nsub - 1::nsub, 1:1 + m.nq].reshape(len(w), n, horizon, m.nq)
+
+    def parts(q_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tips = stick_tips(env, q_end)
+        gap = np.linalg.norm(tips[..., 0, :] - tips[..., 1, :], axis=-1)
+        return gap, np.linalg.norm(q_end[..., env.object_qadr:env.object_qadr + 3] - win.want_object, axis=-1)
+
+    def task_scores(q_end: np.ndarray) -> np.ndarray:
+        gap, obj = parts(q_end)
+        err = np.abs(gap - win.want_gap) + obj
+        return np.where(np.isfinite(err), np.minimum(err, 0.2), 0.2)
+
+    def score(w: np.ndarray) -> np.ndarray:
+        return -task_scores(play(w.reshape(-1, w.shape[-1]))[:, :, -1]).mean(axis=1).reshape(w.shape[:2])
+
+    w0 = np.asarray(grip.close_direction, np.float64)
+    bound = env.config.action_limit * env.config.action_scale
+    best, _, _, _ = cross_entropy_maximize(lambda v: score(v + w0), 1, env.n_hand, 2 * bound, search,
+                                           "closing in the tasks (−m)" if progress else None)
+    w = best[0] + w0
+    record: dict = {"tasks": n, "horizon_steps": horizon, "plan_tip_gap_m": float(np.median(win.want_gap))}
+    for name, direction in (("before", w0), ("after", w)):
+        q = play(direction[None])[0]
+        gap, obj = parts(q[:, -1])
+        record[name] = {"score_m": float(-task_scores(q[:, -1]).mean()), "median_tip_gap_m": float(np.median(gap)),
+                        "median_object_error_m": float(np.median(obj))}
+    # the hand's motion from the opened grip to where the closing drive is full (c = 1), over the
+    # tasks whose tips end within 2 cm of the plan's gap
+    hand_q = np.asarray(env.base.hand_qadr)
+    held = np.isfinite(gap) & (np.abs(gap - win.want_gap) < 0.02)
+    moved = q[rows, win.carry_step][:, hand_q] - win.start_qpos[:, hand_q]
+    close_dq = np.median(moved[held], axis=0) if held.any() else (
+        np.zeros(env.n_hand) if grip.close_dq is None else np.asarray(grip.close_dq))
+    record["close_dq_tasks"] = int(held.sum())
+    return ClosingRefinement(w, close_dq, record)
+
+
 def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, direction: np.ndarray, gap0: float,
                           gap_per_rad: float, scales: np.ndarray = np.linspace(0.0, 3.0, 13)
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -703,6 +848,35 @@ def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, 
     return np.concatenate([[-1.0], phi]), np.concatenate([[-slope], s]), dq_dphi
 
 
+def widest_and_closing(grip: RelocationGrip, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, L) the widest φ so far (rad) and the closing drive's coefficient c = (widest − φ)/span
+    (≥ 0) of the plans' openings ``phi`` (N, L)."""
+    widest = np.maximum.accumulate(phi, axis=1)
+    return widest, np.clip((widest - phi) / grip.close_span, 0.0, None)
+
+
+def drive_parts(grip: RelocationGrip, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The hand's open-loop drive for openings ``phi`` (N, L) rad, in two parts: the opening
+    offsets (N, L, n_hand) rad (along v) and the closing coefficient (N, L) that multiplies the
+    closing direction w (None for a grip without one: its drive follows φ back along v)."""
+    if grip.drive_phi is None and grip.close_direction is None:
+        return phi[..., None] * grip.direction / grip.phi_scale, None  # (the maneuvers' drive, as runs before the tables)
+    scale = (lambda f: f / grip.phi_scale) if grip.drive_phi is None else (
+        lambda f: np.interp(f, grip.drive_phi, grip.drive_scale))
+    if grip.close_direction is None:
+        return scale(phi)[..., None] * grip.direction, None
+    widest, closing = widest_and_closing(grip, phi)
+    return scale(widest)[..., None] * grip.direction, closing
+
+
+def drive_offsets(env: HandTaskEnv, opening: np.ndarray, closing: np.ndarray | None, w: np.ndarray | None) -> np.ndarray:
+    """(…, n_hand) rad: the drive's hand-target offsets, opening + closing·w, clipped to the
+    action range (``drive_parts``)."""
+    drive = opening if closing is None else opening + closing[..., None] * np.asarray(w)
+    bound = env.config.action_limit * env.config.action_scale
+    return np.clip(drive, -bound, bound)
+
+
 def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], key: jax.Array,
                episode_len: int | None = None) -> Tasks:
     """The bank from planned trajectories (``planner.tasks.save_tasks`` arrays, leading N, all
@@ -720,25 +894,11 @@ def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.nda
     arm_target = arm_q + env.arm_lag_s * arm_vel
     phi = edge(np.asarray(plans["phi"], np.float64))
     led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
-    bound = c.action_limit * c.action_scale
-    def scale(phi: np.ndarray) -> np.ndarray:
-        return phi / grip.phi_scale if grip.drive_phi is None else np.interp(phi, grip.drive_phi, grip.drive_scale)
-
-    def widest_and_closing(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        widest = np.maximum.accumulate(phi, axis=1)
-        return widest, np.clip((widest - phi) / grip.close_span, 0.0, None)
-
-    if grip.drive_phi is None and grip.close_direction is None:
-        drive = led[..., None] * grip.direction / grip.phi_scale  # (the maneuvers' drive, as runs before the tables)
-    elif grip.close_direction is None:
-        drive = scale(led)[..., None] * grip.direction
-    else:
-        widest, closing = widest_and_closing(led)
-        drive = scale(widest)[..., None] * grip.direction + closing[..., None] * grip.close_direction
-    drive = np.clip(drive, -bound, bound)
+    opening, closing = drive_parts(grip, led)
+    drive = drive_offsets(env, opening, closing, grip.close_direction)
     q_settled = grip.qpos[np.asarray(env.base.hand_qadr)]
     if grip.close_direction is not None and grip.close_dq is not None:
-        widest, closing = widest_and_closing(phi)
+        widest, closing = widest_and_closing(grip, phi)
         q_hand_ref = q_settled + widest[..., None] * grip.dq_dphi + closing[..., None] * grip.close_dq
     else:
         q_hand_ref = q_settled + phi[..., None] * grip.dq_dphi
@@ -883,5 +1043,17 @@ def judge(env: RelocationEnv, tasks: Tasks, played: dict, distance: float | None
     success = (dist < (c.success_distance if distance is None else distance)) & resting
     reward = np.asarray(played["reward"])
     mask = np.arange(reward.shape[0])[:, None] < (n_steps - 1)[None]
+    # carried: at the plan's highest point of the carry the object is up by at least a share of
+    # the planned lift (judged where the plan lifts it ≥ CARRY_JUDGED_LIFT; pushed along the table
+    # it ends on its goal too)
+    rest_z = np.asarray(tasks.rest_z)
+    planned_lift = np.where(np.asarray(tasks.phase) == PHASES.index("relocate"),
+                            np.asarray(tasks.object_pos)[..., 2] - rest_z[:, None], -np.inf)
+    peak = np.argmax(planned_lift, axis=1)
+    peak_lift = planned_lift[idx, peak]
+    heights = np.asarray(played["object_pos"])[np.clip(peak - 1, 0, reward.shape[0] - 1), idx, 2] - rest_z  # step j holds t = j + 1
+    judged = peak_lift >= CARRY_JUDGED_LIFT
     return {"success": success, "distance_m": dist, "resting": resting,
-            "reward_per_step": np.sum(reward * mask, axis=0) / np.maximum(n_steps - 1, 1)}
+            "reward_per_step": np.sum(reward * mask, axis=0) / np.maximum(n_steps - 1, 1),
+            "carried": judged & (heights >= CARRIED_SHARE_OF_LIFT * peak_lift), "carry_judged": judged,
+            "carry_height_m": np.where(judged, heights, np.nan), "planned_carry_height_m": np.where(judged, peak_lift, np.nan)}

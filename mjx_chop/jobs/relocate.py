@@ -29,7 +29,8 @@ from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop import distributed
 from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, cpu_budget, data_parallel, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
-                                         check_settled_grip, search_close_direction, search_drive_direction, curriculum, draw_starts,
+                                         check_settled_grip, refine_close_direction, search_close_direction, search_drive_direction,
+                                         curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len,
                                          with_simulated_states)
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, settle_grip, stack_grips
@@ -49,7 +50,8 @@ from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, genera
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
-                 "grip_candidates": 0, "calibrate_drive": False, "open_s": None}
+                 "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
+                 "close_refine_tasks": 0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
@@ -118,6 +120,12 @@ class RelocateRunConfig:
     # where the plan asks 22 (the search reached 22 at the start pose). False: the maneuvers'
     # direction scaled by φ/φ̄ (it opened the default grip 2–3 mm where the plan asked 18).
     calibrate_drive: bool = True
+    # Training tasks the closing direction is refined on where it is used
+    # (``control.relocation.refine_close_direction``: from each task's simulated state at its
+    # grasp, the plan's own targets): the static search's w closed the tips of 8 training tasks
+    # (carry 0.03) to a median 36 mm where the plan asks 22, the refined one to 25 mm, the
+    # object's median error 0.37 s into the carry 13 → 7 mm (notes of issue 12). 0: the static w.
+    close_refine_tasks: int = 16
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
     # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
@@ -142,6 +150,11 @@ class RelocateRunConfig:
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be ≥ 1")
+        if not (isinstance(self.close_refine_tasks, int) and self.close_refine_tasks >= 0):
+            raise ConfigError(f"close_refine_tasks={self.close_refine_tasks!r} must be an integer ≥ 0 (training tasks; "
+                              "at most train_tasks are used)")
+        if self.close_refine_tasks and not self.calibrate_drive:
+            raise ConfigError("close_refine_tasks > 0 refines the calibrated drive's closing direction: it needs calibrate_drive")
         if not self.carry_height >= 0:
             raise ConfigError(f"carry_height={self.carry_height} must be ≥ 0 (m)")
         if self.max_joint_speed is not None and not self.max_joint_speed > 0:
@@ -285,6 +298,14 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         grip = dataclasses.replace(grip, close_direction=w, close_span=span, close_dq=close_dq)
         opening_record |= {"close_direction_rad": w.tolist(), "close_span_rad": span, "close_dq_rad": close_dq.tolist()}
         times["closing_search"] = time.perf_counter() - t
+        if config.close_refine_tasks > 0:
+            t = time.perf_counter()
+            some = {k: v[:min(config.close_refine_tasks, config.train_tasks)] for k, v in plans.items()}  # training tasks only
+            found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad, progress=progress)
+            grip = dataclasses.replace(grip, close_direction=found.close_direction, close_dq=found.close_dq)
+            opening_record |= {"static_close_direction_rad": w.tolist(), "close_direction_rad": found.close_direction.tolist(),
+                               "close_dq_rad": found.close_dq.tolist(), "close_refinement": found.record}
+            times["closing_refinement"] = time.perf_counter() - t
     t = time.perf_counter()
     throws = plan_throws(config, planner)
     times["throw_planning"] = time.perf_counter() - t
@@ -490,6 +511,12 @@ def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = N
             "distance_m": np.round(verdict["distance_m"], 4).tolist(), "resting": verdict["resting"].astype(bool).tolist(),
             "reward_per_step": np.round(verdict["reward_per_step"], 4).tolist(),
             "mean_reward_per_step": float(np.mean(verdict["reward_per_step"])),
+            "carried": verdict["carried"].astype(bool).tolist(), "carry_judged": verdict["carry_judged"].astype(bool).tolist(),
+            "carried_share": (float(np.mean(verdict["carried"][verdict["carry_judged"]]))
+                              if verdict["carry_judged"].any() else None),
+            "carry_height_m": [None if not np.isfinite(h) else round(float(h), 4) for h in verdict["carry_height_m"]],
+            "planned_carry_height_m": [None if not np.isfinite(h) else round(float(h), 4)
+                                       for h in verdict["planned_carry_height_m"]],
             "first_done_step": first_done.tolist(), "n_steps": np.asarray(tasks.n_steps).tolist(),
             "_qpos": np.asarray(played["qpos"])}
 
@@ -558,7 +585,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     open_loop_s = time.perf_counter() - t
     if progress:
         print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {open_loop['success_rate']:.2f}, "
-              f"reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
+              f"carried {open_loop['carried_share']}, reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
     tr, dp, reset_all = _program(env, ppo, lay)
     ts = dp.init(jax.random.fold_in(key, 3), train_tasks)
     history: list[dict] = []
@@ -624,6 +651,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                                                                   consecutive["open_loop"]["success_by_index"])), flush=True)
     record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
               "open_loop_success": open_loop["success_rate"],
+              "policy_carried_share": trained["carried_share"], "open_loop_carried_share": open_loop["carried_share"],
               "throw_success": throws["policy"]["success_rate"] if throws else None,
               "throw_open_loop_success": throws["open_loop"]["success_rate"] if throws else None,
               "throw_tasks": len(throws["policy"]["success"]) if throws else 0,
