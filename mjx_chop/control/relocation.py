@@ -770,7 +770,7 @@ def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict
 
     from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
 
-    search = search or OpeningSearch(iterations=12, population=24, elite=5, init_std=0.05)
+    search = search or OpeningSearch(iterations=24, population=24, elite=5, init_std=0.05)
     win = grasp_window(env, grip, plans, gap0, gap_per_rad, horizon)
     m = env.mj_model
     nsub = int(round(env.config.scene.ctrl_dt / m.opt.timestep))

@@ -51,7 +51,7 @@ BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
-                 "close_refine_tasks": 0}
+                 "close_refine_tasks": 0, "close_refine_iterations": 24}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
@@ -122,10 +122,13 @@ class RelocateRunConfig:
     calibrate_drive: bool = True
     # Training tasks the closing direction is refined on where it is used
     # (``control.relocation.refine_close_direction``: from each task's simulated state at its
-    # grasp, the plan's own targets): the static search's w closed the tips of 8 training tasks
-    # (carry 0.03) to a median 36 mm where the plan asks 22, the refined one to 25 mm, the
-    # object's median error 0.37 s into the carry 13 → 7 mm (notes of issue 12). 0: the static w.
+    # grasp, the plan's own targets). On 16 training tasks the static search's w leaves the tips
+    # a median 36 mm apart 0.37 s into the carry where the plan asks 22; refined (24
+    # generations): 24 mm, the object's median error 7.7 → 3.4 mm. Open loop on 24 held-out
+    # tasks: success 1 → 7, carried 0 → 6 (12 generations: 4 and 2; notes of issue 12). 0: the
+    # static w.
     close_refine_tasks: int = 16
+    close_refine_iterations: int = 24  # cross-entropy generations of that search (24 candidates each)
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
     # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
@@ -153,6 +156,8 @@ class RelocateRunConfig:
         if not (isinstance(self.close_refine_tasks, int) and self.close_refine_tasks >= 0):
             raise ConfigError(f"close_refine_tasks={self.close_refine_tasks!r} must be an integer ≥ 0 (training tasks; "
                               "at most train_tasks are used)")
+        if not (isinstance(self.close_refine_iterations, int) and self.close_refine_iterations >= 1):
+            raise ConfigError(f"close_refine_iterations={self.close_refine_iterations!r} must be an integer ≥ 1")
         if self.close_refine_tasks and not self.calibrate_drive:
             raise ConfigError("close_refine_tasks > 0 refines the calibrated drive's closing direction: it needs calibrate_drive")
         if not self.carry_height >= 0:
@@ -301,7 +306,9 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         if config.close_refine_tasks > 0:
             t = time.perf_counter()
             some = {k: v[:min(config.close_refine_tasks, config.train_tasks)] for k, v in plans.items()}  # training tasks only
-            found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad, progress=progress)
+            search = OpeningSearch(iterations=config.close_refine_iterations, population=24, elite=5, init_std=0.05)
+            found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad, search=search,
+                                           progress=progress)
             grip = dataclasses.replace(grip, close_direction=found.close_direction, close_dq=found.close_dq)
             opening_record |= {"static_close_direction_rad": w.tolist(), "close_direction_rad": found.close_direction.tolist(),
                                "close_dq_rad": found.close_dq.tolist(), "close_refinement": found.record}
