@@ -100,6 +100,8 @@ class RelocateRunConfig:
     # With 0 the plans carry it 3–10 mm above the table and physics drags it along the table
     # (open-loop success 7 of 50, partly by pushing); with 0.03 the lifted object falls out of the
     # sticks (0 of 50; a 3× or 8× stronger closing drive: 1 of 50) — the grasp does not hold it yet.
+    # With the refined closing direction (12 generations) and 0.03: open loop 2 of 24 held-out
+    # tasks, 3 carried; with 0: 4 and 2 (notes of issue 12). The plans with 0 lift it 7–18 mm.
     carry_height: float = 0.0
     # The grip's contact positions x (m from each stick's rear end, one per finger): None → the
     # best of ``grip_candidates`` (the style's default x, then uniform draws in the IK's box) by
