@@ -46,6 +46,9 @@ from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 # relocation sweeps (experiments/results/sweeps/relocate/) were measured before it existed;
 # rerun them with the run's default (0.25) and drop this.
 SWEEP_CLOSE_ACTION_SCALE = 0.0
+# Nor with its closing direction refined in the tasks (``RelocateRunConfig.close_refine_tasks``),
+# for the same reason: rerun them with the run's default and drop this too.
+SWEEP_CLOSE_REFINE_TASKS = 0
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
 PAPER_VALUES: dict[str, list] = {
     "solimp": [[0.85, 0.9, 0.001], [0.9, 0.95, 0.001], [0.95, 0.99, 0.001], [0.99, 0.999, 0.001]],
@@ -155,9 +158,10 @@ class SweepConfig:
 
     def relocation(self) -> RelocateRunConfig:
         """The relocation run of task "relocate" (this sweep's impl on its scene). By default
-        without the closing action (``SWEEP_CLOSE_ACTION_SCALE``)."""
+        without the closing action and the closing refinement (``SWEEP_CLOSE_ACTION_SCALE``,
+        ``SWEEP_CLOSE_REFINE_TASKS``)."""
         if self.relocate is None:
-            rc = RelocateRunConfig(style=self.style, budget=self.budget)
+            rc = RelocateRunConfig(style=self.style, budget=self.budget, close_refine_tasks=SWEEP_CLOSE_REFINE_TASKS)
             rc = dataclasses.replace(rc, env=dataclasses.replace(rc.env, close_action_scale=SWEEP_CLOSE_ACTION_SCALE))
         else:
             rc = self.relocate
