@@ -279,7 +279,7 @@ def test_refusals(env) -> None:
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
-              "close_refine_tasks", "close_refine_iterations"):
+              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale"):
@@ -292,6 +292,8 @@ def test_refusals(env) -> None:
     assert legacy.close_refine_tasks == 0
     with pytest.raises(ConfigError, match="close_refine_tasks=-1"):
         RelocateRunConfig(close_refine_tasks=-1).validate()
+    with pytest.raises(ConfigError, match="close_refine_horizon=0"):
+        RelocateRunConfig(close_refine_horizon=0).validate()
     with pytest.raises(ConfigError, match="close_refine_iterations=0"):
         RelocateRunConfig(close_refine_iterations=0).validate()
     with pytest.raises(ConfigError, match="needs calibrate_drive"):

@@ -51,7 +51,8 @@ BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
-                 "close_refine_tasks": 0, "close_refine_iterations": 24}
+                 "close_refine_tasks": 0, "close_refine_iterations": 24,
+                 "close_refine_horizon": 60}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
@@ -131,6 +132,11 @@ class RelocateRunConfig:
     # static w.
     close_refine_tasks: int = 16
     close_refine_iterations: int = 24  # cross-entropy generations of that search (24 candidates each)
+    # control steps each task's grasp is replayed for (from its first step; the score is read at
+    # the end). 120 (the grasp and 1 s of the carry, so a stick thrown out late counts): open
+    # loop 9 of 24 held-out tasks, 8 carried, against 7 and 6 with 60, for 1.8× the search's
+    # time (638 vs 346 s; scratch, notes of issue 12). The shipped run used 60.
+    close_refine_horizon: int = 60
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
     # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
@@ -158,6 +164,8 @@ class RelocateRunConfig:
         if not (isinstance(self.close_refine_tasks, int) and self.close_refine_tasks >= 0):
             raise ConfigError(f"close_refine_tasks={self.close_refine_tasks!r} must be an integer ≥ 0 (training tasks; "
                               "at most train_tasks are used)")
+        if not (isinstance(self.close_refine_horizon, int) and self.close_refine_horizon >= 1):
+            raise ConfigError(f"close_refine_horizon={self.close_refine_horizon!r} must be an integer ≥ 1 (control steps)")
         if not (isinstance(self.close_refine_iterations, int) and self.close_refine_iterations >= 1):
             raise ConfigError(f"close_refine_iterations={self.close_refine_iterations!r} must be an integer ≥ 1")
         if self.close_refine_tasks and not self.calibrate_drive:
@@ -309,8 +317,8 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
             t = time.perf_counter()
             some = {k: v[:min(config.close_refine_tasks, config.train_tasks)] for k, v in plans.items()}  # training tasks only
             search = OpeningSearch(iterations=config.close_refine_iterations, population=24, elite=5, init_std=0.05)
-            found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad, search=search,
-                                           progress=progress)
+            found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad,
+                                           horizon=config.close_refine_horizon, search=search, progress=progress)
             grip = dataclasses.replace(grip, close_direction=found.close_direction, close_dq=found.close_dq)
             opening_record |= {"static_close_direction_rad": w.tolist(), "close_direction_rad": found.close_direction.tolist(),
                                "close_dq_rad": found.close_dq.tolist(), "close_refinement": found.record}
