@@ -728,8 +728,7 @@ def grasp_window(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.n
     window = grasp_start[:, None] + np.arange(horizon)[None]  # (N, H) control steps
     phi = np.asarray(plans["phi"], np.float64)
     phi = np.concatenate([phi, np.repeat(phi[:, -1:], horizon + c.drive_lead_steps, axis=1)], axis=1)
-    led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
-    opening, closing = drive_parts(grip, led)
+    opening, closing = drive_parts(grip, led_openings(phi, c.drive_lead_steps))
     if closing is None:
         raise ConfigError("the grip has no closing direction (search_close_direction) to replay")
     base = np.repeat(np.asarray(grip.ctrl, np.float64)[None, None], n, 0).repeat(horizon, 1)
@@ -848,6 +847,12 @@ def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, 
     return np.concatenate([[-1.0], phi]), np.concatenate([[-slope], s]), dq_dphi
 
 
+def led_openings(phi: np.ndarray, lead_steps: int) -> np.ndarray:
+    """(N, L) the openings the hand's drive plays at each step: φ ``lead_steps`` control steps
+    ahead (the filter and the servos lag), the last one held."""
+    return phi[:, np.minimum(np.arange(phi.shape[1]) + lead_steps, phi.shape[1] - 1)]
+
+
 def widest_and_closing(grip: RelocationGrip, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, L) the widest φ so far (rad) and the closing drive's coefficient c = (widest − φ)/span
     (≥ 0) of the plans' openings ``phi`` (N, L)."""
@@ -893,8 +898,7 @@ def make_tasks(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.nda
     arm_vel = np.gradient(arm_q, dt, axis=1)
     arm_target = arm_q + env.arm_lag_s * arm_vel
     phi = edge(np.asarray(plans["phi"], np.float64))
-    led = phi[:, np.minimum(np.arange(phi.shape[1]) + c.drive_lead_steps, phi.shape[1] - 1)]
-    opening, closing = drive_parts(grip, led)
+    opening, closing = drive_parts(grip, led_openings(phi, c.drive_lead_steps))
     drive = drive_offsets(env, opening, closing, grip.close_direction)
     q_settled = grip.qpos[np.asarray(env.base.hand_qadr)]
     if grip.close_direction is not None and grip.close_dq is not None:
