@@ -70,3 +70,13 @@ def test_output_is_line_buffered_into_a_pipe() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip().splitlines()[-1] == "buffering True True"
+
+
+def test_library_imports_are_quiet() -> None:
+    """Importing the package's modules that pull in brax and ``mujoco.mjx`` (the relocation job:
+    env core, trainer, backends) prints nothing on a machine without warp-lang (mujoco.mjx prints
+    "Failed to import warp" twice there); a real error would still reach stderr."""
+    code = "import mjx_chop.jobs.relocate, mjx_chop.jobs.sweep"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Failed to import" not in proc.stdout + proc.stderr

@@ -42,13 +42,11 @@ from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 
 # Sweepable parameters: how one value is checked and written into the contact pairs / options.
-# The relocation sweeps' groups train without the relocation run's closing action: the shipped
-# relocation sweeps (experiments/results/sweeps/relocate/) were measured before it existed;
-# rerun them with the run's default (0.25) and drop this.
-SWEEP_CLOSE_ACTION_SCALE = 0.0
-# Nor with its closing direction refined in the tasks (``RelocateRunConfig.close_refine_tasks``),
-# for the same reason: rerun them with the run's default and drop this too.
-SWEEP_CLOSE_REFINE_TASKS = 0
+# The relocation sweeps' groups train the relocation run as the shipped relocation sweeps
+# (experiments/results/sweeps/relocate/) measured it, before these fields existed or changed:
+# no closing action, no closing refinement. Rerun them with the run's defaults and drop these.
+SWEEP_RUN_PINNED = {"close_refine_tasks": 0, "close_refine_horizon": 60}
+SWEEP_ENV_PINNED = {"close_action_scale": 0.0}
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
 PAPER_VALUES: dict[str, list] = {
     "solimp": [[0.85, 0.9, 0.001], [0.9, 0.95, 0.001], [0.95, 0.99, 0.001], [0.99, 0.999, 0.001]],
@@ -158,11 +156,10 @@ class SweepConfig:
 
     def relocation(self) -> RelocateRunConfig:
         """The relocation run of task "relocate" (this sweep's impl on its scene). By default
-        without the closing action and the closing refinement (``SWEEP_CLOSE_ACTION_SCALE``,
-        ``SWEEP_CLOSE_REFINE_TASKS``)."""
+        the run as the shipped sweeps measured it (``SWEEP_RUN_PINNED``, ``SWEEP_ENV_PINNED``)."""
         if self.relocate is None:
-            rc = RelocateRunConfig(style=self.style, budget=self.budget, close_refine_tasks=SWEEP_CLOSE_REFINE_TASKS)
-            rc = dataclasses.replace(rc, env=dataclasses.replace(rc.env, close_action_scale=SWEEP_CLOSE_ACTION_SCALE))
+            rc = RelocateRunConfig(style=self.style, budget=self.budget, **SWEEP_RUN_PINNED)
+            rc = dataclasses.replace(rc, env=dataclasses.replace(rc.env, **SWEEP_ENV_PINNED))
         else:
             rc = self.relocate
         return rc if self.impl is None else dataclasses.replace(rc, env=dataclasses.replace(rc.env, impl=self.impl))
