@@ -28,9 +28,6 @@ import jax
 import jax.flatten_util
 import jax.numpy as jnp
 import optax
-import mjx_chop
-
-mjx_chop.import_mjx_quietly()  # before brax / mujoco.mjx import it: no "Failed to import warp" lines
 from brax.training import types as brax_types
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses, networks as ppo_networks

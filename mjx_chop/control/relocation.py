@@ -46,9 +46,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-import mjx_chop
-
-mjx_chop.import_mjx_quietly()  # before brax / mujoco.mjx import it: no "Failed to import warp" lines
 from brax.envs.base import State
 
 from mjx_chop.control.tracking import HandTaskEnv, axis_angle

@@ -23,9 +23,6 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-import mjx_chop
-
-mjx_chop.import_mjx_quietly()  # before brax / mujoco.mjx import it: no "Failed to import warp" lines
 from mujoco import batch as mj_batch, mjx
 
 from mjx_chop.errors import ConfigError, unknown
