@@ -92,12 +92,39 @@ def test_mjcf_export_loads_alone(tmp_path) -> None:
         (SceneConfig(sim_dt=0.003), "not a whole multiple"),
         (SceneConfig(solver="pgs"), "unknown solver 'pgs'"),
         (SceneConfig(integrator="rk4"), "unknown integrator 'rk4'; allowed: implicitfast, discrete, euler"),
+        (SceneConfig(hand_ctrl_margin=-0.1), "hand_ctrl_margin=-0.1 must be ≥ 0"),
     ],
 )
 def test_bad_scene_input(cfg: SceneConfig, message: str) -> None:
     with pytest.raises(ConfigError) as e:
         cfg.validate()
     assert message in str(e.value)
+
+
+def test_hand_ctrl_margin_lets_the_finger_servos_push_past_their_range() -> None:
+    """The hand's targets may pass the joint range by the margin (the arm's may not): a finger
+    held at its range's edge with its target 0.1 rad past it pushes with kp·0.1, where the
+    range-limited servo (MuJoCo clamps ctrl to ctrlrange) pushes with nothing."""
+    margin, kp = 0.1, 6.0
+    forces = {}
+    for m_ in (0.0, margin):
+        cfg = reduced_config().replace(hand_ctrl_margin=m_, hand_kp=kp)
+        m, _ = build(cfg)
+        hand = [i for i in range(m.nu) if m.joint(int(m.actuator_trnid[i, 0])).name.split("_")[0] in
+                ("thumb", "index", "middle", "ring", "little")]
+        joints = m.actuator_trnid[:, 0]
+        grow = np.zeros(m.nu)
+        grow[hand] = m_
+        np.testing.assert_allclose(m.actuator_ctrlrange[:, 0], m.jnt_range[joints, 0] - grow, atol=1e-12)
+        np.testing.assert_allclose(m.actuator_ctrlrange[:, 1], m.jnt_range[joints, 1] + grow, atol=1e-12)
+        i = hand[1]
+        d = mujoco.MjData(m)
+        d.qpos[m.jnt_qposadr[joints[i]]] = m.jnt_range[joints[i], 1]
+        d.ctrl[i] = m.jnt_range[joints[i], 1] + margin
+        mujoco.mj_forward(m, d)
+        forces[m_] = float(d.actuator_force[i])
+    assert abs(forces[0.0]) < 1e-9
+    np.testing.assert_allclose(forces[margin], kp * margin, rtol=1e-6)
 
 
 def test_config_round_trip() -> None:

@@ -124,6 +124,7 @@ class RelocationConfig:
     hand_kp: float = 18.0  # N·m/rad
     hand_kv: float = 0.5  # N·m·s/rad (the grip maneuvers')
     press: float = 0.024  # m
+    hand_ctrl_margin: float = 0.0  # rad the finger targets may pass the joint ranges (``SceneConfig``)
     drive_lead_steps: int = 3  # the hand's drive leads φ(t) (filter and servo lag)
     settle_steps: int = 50  # control steps after the plan's end before success is judged (0.5 s)
     success_distance: float = 0.02  # m, object centre from its goal
@@ -135,7 +136,7 @@ class RelocationConfig:
         return SceneConfig(table=True, objects=(ObjectSpec(self.object_type, tuple(self.object_sizes), PARK_XY),),
                            contact_set="tips", noslip_iterations=self.noslip_iterations, hand_kp=self.hand_kp,
                            hand_kv=self.hand_kv, integrator=self.integrator,
-                           object_armature=self.object_armature)
+                           object_armature=self.object_armature, hand_ctrl_margin=self.hand_ctrl_margin)
 
     def validate(self) -> None:
         self.scene.validate()

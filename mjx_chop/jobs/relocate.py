@@ -267,7 +267,8 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     # the grip maneuvers with the relocation scene's hand (servo gains, press): the opening
     # direction searched there is the drive the relocation plays
     tracking = TrackingEnv(TrackingConfig(scene=maneuver_scene(config.env.noslip_iterations).replace(
-        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv, integrator=config.env.integrator), press=config.env.press,
+        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv, integrator=config.env.integrator,
+        hand_ctrl_margin=config.env.hand_ctrl_margin), press=config.env.press,
         impl=config.env.impl))
     ik = GripIK(tracking.mj_model, tracking.info)
     env = RelocationEnv(config.env)

@@ -188,11 +188,11 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
             pair(f"{name}_geom", "table")
 
     # PD servos on every joint: position actuators, damping kv handled implicitly by implicitfast.
-    def servo(jname: str, kp: float, kv: float, force: float) -> None:
+    def servo(jname: str, kp: float, kv: float, force: float, margin: float = 0.0) -> None:
         j = spec.joint(jname)
         act = spec.add_actuator(name=jname, target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=kp, kv=kv)
-        act.ctrlrange = list(j.range)
+        act.ctrlrange = [j.range[0] - margin, j.range[1] + margin]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-force, force]
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -203,7 +203,7 @@ def build_spec(cfg: SceneConfig) -> tuple[mujoco.MjSpec, SceneInfo]:
         else:
             servo(jname, cfg.arm_kp, cfg.arm_kv, cfg.arm_force)
     for jname in hand_names["joints"]:
-        servo(jname, cfg.hand_kp, cfg.hand_kv, cfg.hand_force)
+        servo(jname, cfg.hand_kp, cfg.hand_kv, cfg.hand_force, cfg.hand_ctrl_margin)
 
     # Sensors: stick and object poses/velocities in the palm frame, fingertip touch.
     for body in [*STICK_NAMES, *object_names]:

@@ -105,6 +105,11 @@ class SceneConfig:
     hand_kp: float = 6.0  # N·m/rad per finger joint: 3 mm of press gives ~1 N of grip
     hand_kv: float = 0.1
     hand_force: float = 6.0  # N·m
+    # rad the finger servos' targets may pass their joint's range (0: the range itself). A
+    # target at the range's edge stops pressing once the finger reaches it; past the edge the
+    # servo keeps pushing a finger that a stick holds short of it (the joint limit still holds
+    # the joint itself).
+    hand_ctrl_margin: float = 0.0
     hand_armature: float = 2e-4  # kg·m², keeps explicit kp stable at sim_dt
     arm_armature: float = 0.02
 
@@ -131,6 +136,8 @@ class SceneConfig:
                 raise out_of_range(name, getattr(self, name), 1, 1000)
         if not self.object_armature >= 0:
             raise ConfigError(f"object_armature={self.object_armature!r} must be ≥ 0 (kg·m²)")
+        if not self.hand_ctrl_margin >= 0:
+            raise ConfigError(f"hand_ctrl_margin={self.hand_ctrl_margin!r} must be ≥ 0 (rad past the joint ranges)")
         for name in ("stick_half_length", "stick_radius", "stick_density", "impratio"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r} must be > 0")

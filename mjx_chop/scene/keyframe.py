@@ -94,7 +94,8 @@ class _Hand:
         self.m, self.info = m, info
         self.joint_of = [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)]
         self.qadr = np.array([m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in range(m.nu)])
-        self.lo, self.hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+        joint_range = m.jnt_range[m.actuator_trnid[:, 0]]  # not the ctrl range: it may pass it
+        self.lo, self.hi = joint_range[:, 0], joint_range[:, 1]
         self.flex = np.array([is_flexion(j) for j in self.joint_of])
         self.finger = [j.split("_")[0] for j in self.joint_of]
 
