@@ -282,14 +282,16 @@ def test_refusals(env) -> None:
               "close_refine_tasks", "close_refine_iterations", "close_refine_horizon"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
-              "close_action_scale"):
+              "close_action_scale", "hand_ctrl_margin"):
         old["env"].pop(k)
     legacy = RelocateRunConfig.from_dict(old)
     assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
             legacy.carry_height) == ("implicitfast", 0.0, None, 0.08, 0.0)
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
-    assert legacy.close_refine_tasks == 0
+    assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
+    with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
+        RelocationConfig(hand_ctrl_margin=-0.1).validate()
     with pytest.raises(ConfigError, match="close_refine_tasks=-1"):
         RelocateRunConfig(close_refine_tasks=-1).validate()
     with pytest.raises(ConfigError, match="close_refine_horizon=0"):

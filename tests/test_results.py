@@ -25,7 +25,7 @@ def _plain(x):
 
 # SceneConfig fields added after a result was made, with the value the code that made it used
 # (today's defaults: a result without them ran exactly as today's default scene).
-SCENE_FIELDS_ADDED = {"integrator": "implicitfast", "object_armature": 0.0}
+SCENE_FIELDS_ADDED = {"integrator": "implicitfast", "object_armature": 0.0, "hand_ctrl_margin": 0.0}
 # The same for TrackingConfig (recognised by its ``lost_grip_distance``).
 TRACKING_FIELDS_ADDED = {"press_candidates": []}
 

@@ -124,7 +124,13 @@ class RelocationConfig:
     hand_kp: float = 18.0  # N·m/rad
     hand_kv: float = 0.5  # N·m·s/rad (the grip maneuvers')
     press: float = 0.024  # m
-    hand_ctrl_margin: float = 0.0  # rad the finger targets may pass the joint ranges (``SceneConfig``)
+    # rad the finger targets may pass the joint ranges (``SceneConfig.hand_ctrl_margin``). With 0
+    # the refined closing drive asks 10 of the 30 finger joints past their ranges at the grasp
+    # (index_palm_flex by 0.2 rad), so its squeeze is clipped away: one stick stops 3–6 mm short
+    # of its planned contact and the box, touched by the other, slides out (stick–box normal
+    # force 0.02–0.2 N). Open loop on 24 held-out tasks (notes of issue 12): 0 → 5 relocated, 6
+    # carried; 0.25 → 13, 13; 0.5 → 0 (another grip is chosen and its drive does not close).
+    hand_ctrl_margin: float = 0.25
     drive_lead_steps: int = 3  # the hand's drive leads φ(t) (filter and servo lag)
     settle_steps: int = 50  # control steps after the plan's end before success is judged (0.5 s)
     success_distance: float = 0.02  # m, object centre from its goal

@@ -54,7 +54,8 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
-                     "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0}
+                     "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
+                     "hand_ctrl_margin": 0.0}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
@@ -135,7 +136,9 @@ class RelocateRunConfig:
     # control steps each task's grasp is replayed for (from its first step; the score is read at
     # the end). 120 (the grasp and 1 s of the carry, so a stick thrown out late counts): open
     # loop 9 of 24 held-out tasks, 8 carried, against 7 and 6 with 60, for 1.8× the search's
-    # time (638 vs 346 s; scratch, notes of issue 12). The shipped run used 60.
+    # time (638 vs 346 s; scratch, notes of issue 12). With the finger targets' margin
+    # (``RelocationConfig.hand_ctrl_margin`` 0.25) 120 gives 4 relocated, 11 carried, against
+    # 13 and 13 with 60: the default stays 60.
     close_refine_horizon: int = 60
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
