@@ -134,6 +134,48 @@ def test_reward_terms_on_a_known_state(env, tasks) -> None:
     assert s.obs.shape == (env.observation_size,) and bool(jnp.all(jnp.isfinite(s.obs)))
 
 
+CARRY_FROM = 10  # the synthetic plans' first carry step in the orientation-reference test
+YAW = 0.3  # rad the box is turned about the vertical against its plan
+
+
+def test_object_orientation_reference_is_replanned_at_the_grasp(env, tasks) -> None:
+    """With ``object_rot_reference`` "grasp" the box turned 0.3 rad on the table before the
+    plan's first carry step costs nothing from that step on (the offset is latched there and
+    kept), and a start from a simulated state past the grasp takes the offset of the kept state
+    at the grasp; with "plan" the same states cost 10 · 0.3 on obj_rot. Before the grasp both
+    read the plan."""
+    yaw = np.array([np.cos(YAW / 2), 0.0, 0.0, np.sin(YAW / 2)], np.float32)
+    phase = np.asarray(tasks.phase).copy()
+    phase[:, CARRY_FROM:] = PHASES.index("relocate")
+    carrying = dataclasses.replace(tasks, phase=jnp.asarray(phase))
+    a = env.object_qadr
+    plan_env = RelocationEnv(dataclasses.replace(env.config, object_rot_reference="plan"))
+    for e, cost_after in ((env, 0.0), (plan_env, -10 * YAW)):
+        reset, step = jax.jit(e.reset), jax.jit(e.step)
+        bank = dataclasses.replace(carrying, start_task=jnp.zeros(4, jnp.int32), start_t=jnp.full(4, CARRY_FROM - 3))
+        s = reset(jax.random.key(0), bank, 0)
+        turned = s.pipeline_state.qpos.at[a + 3:a + 7].set(jnp.asarray(quat_mul(jnp.asarray(yaw), s.pipeline_state.qpos[a + 3:a + 7])))
+        s = s.replace(pipeline_state=e.base.backend.init(turned, s.pipeline_state.qvel, s.pipeline_state.ctrl, None))
+        costs = []
+        for _ in range(6):  # t = CARRY_FROM − 2 … CARRY_FROM + 3
+            s = step(s, jnp.zeros(e.action_size), bank)
+            costs.append(float(s.metrics["reward/obj_rot"]))
+        assert costs[0] == pytest.approx(-10 * YAW, abs=0.05), (e.config.object_rot_reference, costs)
+        assert all(c == pytest.approx(cost_after, abs=0.05) for c in costs[2:]), (e.config.object_rot_reference, costs)
+        # a simulated start past the grasp: every kept state holds the box turned
+        stride = e.config.simulated_stride
+        sim_q = jnp.stack([e.planned_qpos(carrying, 0, k * stride) for k in range(L // stride + 1)])
+        sim_q = sim_q.at[:, a + 3:a + 7].set(jnp.asarray(yaw))
+        sim_bank = dataclasses.replace(carrying, sim_qpos=jnp.stack([sim_q, sim_q]),
+                                       sim_qvel=jnp.zeros((2, sim_q.shape[0], e.mj_model.nv), jnp.float32),
+                                       start_sim=jnp.ones(4, jnp.float32), start_task=jnp.zeros(4, jnp.int32),
+                                       start_t=jnp.asarray([0, CARRY_FROM - 5, CARRY_FROM + 5, CARRY_FROM + 10], jnp.int32))
+        cost = [float(e._terms(r.pipeline_state, sim_bank, 0, r.info["t"], r.info["object_offset"])["reward/obj_rot"])
+                for r in (reset(jax.random.key(0), sim_bank, i) for i in range(4))]
+        assert cost[1] == pytest.approx(-10 * YAW, abs=0.05) and cost[2] == pytest.approx(cost_after, abs=0.05), cost
+        assert cost[3] == pytest.approx(cost_after, abs=0.05), cost
+
+
 def test_reference_state_velocities_integrate_to_the_next_pose() -> None:
     """The body angular velocity given to a free joint at reset turns it onto the plan's next
     orientation in one control step (MuJoCo's own integrator)."""
@@ -282,7 +324,7 @@ def test_refusals(env) -> None:
               "close_refine_tasks", "close_refine_iterations", "close_refine_horizon"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
-              "close_action_scale", "hand_ctrl_margin"):
+              "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
         old["env"].pop(k)
     legacy = RelocateRunConfig.from_dict(old)
     assert (legacy.env.integrator, legacy.env.object_armature, legacy.max_joint_speed, legacy.opening_init_std,
@@ -290,8 +332,11 @@ def test_refusals(env) -> None:
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
+    assert legacy.env.object_rot_reference == "plan"
     with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
         RelocationConfig(hand_ctrl_margin=-0.1).validate()
+    with pytest.raises(ConfigError, match="object_rot_reference='tips' is not allowed; allowed: plan, grasp"):
+        RelocationConfig(object_rot_reference="tips").validate()
     with pytest.raises(ConfigError, match="close_refine_tasks=-1"):
         RelocateRunConfig(close_refine_tasks=-1).validate()
     with pytest.raises(ConfigError, match="close_refine_horizon=0"):

@@ -23,8 +23,9 @@ maneuver).
   baseline of the evaluation), a choice of ours (the paper adds δq to the grip pose q*).
 * Reward r = exp(Σ_k reward/k), reward/k = −scale_k · error_k (``RelocationConfig.reward_scales``,
   SPEC §5): hand ‖q_hand − q̃_hand‖, chop_pos Σ_i ‖p_i − p̃_i‖, chop_rot Σ_i Θ_i (stick axes, as
-  the maneuvers), obj_pos ‖p_obj − p̃_obj‖, obj_rot Θ(o_obj, õ_obj) (full quaternion angle),
-  contact Σ_i d_i; all in the world frame.
+  the maneuvers), obj_pos ‖p_obj − p̃_obj‖, obj_rot Θ(o_obj, õ_obj) (full quaternion angle;
+  from the plan's first carry step on, õ_obj is replanned on the object as grasped:
+  ``RelocationConfig.object_rot_reference``), contact Σ_i d_i; all in the world frame.
 * Observation: arm and hand angles against the plan and their speeds; both sticks' and the
   object's pose and velocity in the palm frame (sensors); the object's shape t_obj; fingertip
   contact distances; fingertip and stick-tip normal forces; the planned sticks, object and hand
@@ -65,6 +66,9 @@ REWARD_SCALES = {"hand": 10.0, "chop_pos": 40.0, "chop_rot": 10.0, "obj_pos": 40
 # carry, it is up by at least this share of the planned lift; judged where the plan lifts ≥ 3 mm.
 CARRIED_SHARE_OF_LIFT = 0.5
 CARRY_JUDGED_LIFT = 0.003  # m
+OBJECT_ROT_REFERENCES = ("plan", "grasp")  # ``RelocationConfig.object_rot_reference``
+CARRY_PHASE = PHASES.index("relocate")
+IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 # Where the object waits while the grip settles (a table corner, far from the hand).
 PARK_XY = (0.45, 0.35)
 
@@ -112,6 +116,14 @@ class RelocationConfig:
     # 28 mm apart where the plan asks 20 (notes of issue 12). 0: no such action.
     close_action_scale: float = 0.0
     reward_scales: dict[str, float] = dataclasses.field(default_factory=lambda: dict(REWARD_SCALES))
+    # The object's orientation reference from the grasp on. "plan": the planner's õ(t) (the
+    # object turned with the planned tips from its start pose). "grasp": replanned at the grasp,
+    # õ(t)·õ(t_g)⁻¹·o(t_g) with t_g the plan's first carry step and o(t_g) the orientation the
+    # object has then in physics: the planned turn applied to the object as it was grasped (the
+    # planner's object follows the tips). The squeeze turns the box 0.3–0.4 rad as it closes, so
+    # with "plan" a carried box scores obj_rot ≈ −4 per step and the carry's reward is as small
+    # carried as dropped (notes of issue 12).
+    object_rot_reference: str = "grasp"
     lost_grip_distance: float = 0.04  # m, a stick centre from its planned place in the palm
     lost_grip_angle: float = 0.5  # rad, a stick axis from its planned direction in the palm
     object_lost_distance: float | None = 0.05  # m, object from its plan → done; None: never
@@ -162,6 +174,9 @@ class RelocationConfig:
         if not self.close_action_scale >= 0:
             raise ConfigError(f"close_action_scale={self.close_action_scale!r} must be ≥ 0 (closing drives per unit action; "
                               "0: no closing action)")
+        if self.object_rot_reference not in OBJECT_ROT_REFERENCES:
+            raise ConfigError(f"object_rot_reference={self.object_rot_reference!r} is not allowed; allowed: "
+                              f"{', '.join(OBJECT_ROT_REFERENCES)}")
         if set(self.reward_scales) != set(REWARD_SCALES):
             raise ConfigError(f"reward_scales has terms {sorted(self.reward_scales)}; allowed: exactly {sorted(REWARD_SCALES)}")
         for k, v in self.reward_scales.items():
@@ -327,8 +342,31 @@ class RelocationEnv(HandTaskEnv):
     def _at(a: jax.Array, task: jax.Array, t: jax.Array) -> jax.Array:
         return a[task, jnp.clip(t, 0, a.shape[1] - 1)]
 
-    def _terms(self, p, tasks: Tasks, task: jax.Array, t: jax.Array) -> dict[str, jax.Array]:
+    @staticmethod
+    def grasp_step(tasks: Tasks, task: jax.Array) -> jax.Array:
+        """() int32: the plan's first carry step of ``task`` (−1 for a plan without one)."""
+        carry = tasks.phase[task] == CARRY_PHASE
+        return jnp.where(jnp.any(carry), jnp.argmax(carry), -1).astype(jnp.int32)
+
+    def object_ref_quat(self, tasks: Tasks, task: jax.Array, t: jax.Array, offset: jax.Array) -> jax.Array:
+        """The object's orientation reference (…, 4) at step(s) t: the plan's õ(t)·``offset``
+        (``offset`` (4,): identity before the grasp or with ``object_rot_reference`` "plan")."""
+        ref = self._at(tasks.object_quat, task, t)
+        return quat_mul(ref, jnp.broadcast_to(offset, ref.shape))
+
+    def latch_offset(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, offset: jax.Array) -> jax.Array:
+        """(4,) the orientation offset after step t: at the plan's first carry step (with
+        ``object_rot_reference`` "grasp") õ(t)⁻¹·o(t), the object's orientation in physics
+        against the plan's; otherwise ``offset`` unchanged."""
+        if self.config.object_rot_reference != "grasp":
+            return offset
+        _, o_quat, _ = self.object_world(p)
+        grasped = quat_mul(quat_conj(self._at(tasks.object_quat, task, t)), o_quat)
+        return jnp.where(t == self.grasp_step(tasks, task), grasped, offset)
+
+    def _terms(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, offset: jax.Array | None = None) -> dict[str, jax.Array]:
         c = self.config
+        offset = jnp.asarray(IDENTITY_QUAT, jnp.float32) if offset is None else offset
         pos, quat = self.stick_world(p)
         ref_pos, ref_quat = self._at(tasks.stick_pos, task, t), self._at(tasks.stick_quat, task, t)
         pos_err = jnp.linalg.norm(pos - ref_pos, axis=-1)
@@ -338,7 +376,7 @@ class RelocationEnv(HandTaskEnv):
         d = self.contact_distances(p, tasks)
         errors = {"hand": jnp.linalg.norm(p.qpos[self.base.hand_qadr] - self._at(tasks.q_hand_ref, task, t)),
                   "chop_pos": jnp.sum(pos_err), "chop_rot": jnp.sum(rot_err), "obj_pos": obj_err,
-                  "obj_rot": quat_angle(o_quat, self._at(tasks.object_quat, task, t)), "contact": jnp.sum(d)}
+                  "obj_rot": quat_angle(o_quat, self.object_ref_quat(tasks, task, t, offset)), "contact": jnp.sum(d)}
         terms = {f"reward/{k}": -c.reward_scales[k] * e for k, e in errors.items()}
         # the grip is lost when a stick leaves its planned place in the hand (palm frame), not when
         # the arm lags the plan
@@ -353,7 +391,8 @@ class RelocationEnv(HandTaskEnv):
                 "object_error": obj_err, "stick_pos_error": errors["chop_pos"], "grip_error": jnp.sum(grip_err), "lost": lost.astype(jnp.float32),
                 "_d": d}
 
-    def _observe(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, d: jax.Array, delta: jax.Array) -> jax.Array:
+    def _observe(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, d: jax.Array, delta: jax.Array,
+                 offset: jax.Array) -> jax.Array:
         c = self.config
         q = p.qpos[self.base.joint_qadr]
         q_ref = jnp.concatenate([self._at(tasks.arm_q, task, t), self._at(tasks.q_hand_ref, task, t)])
@@ -370,7 +409,7 @@ class RelocationEnv(HandTaskEnv):
         palm_quat_inv = quat_conj(mat_to_quat(palm_rot))
         future = t + c.lookahead_stride * (1 + jnp.arange(c.lookahead_frames))
         sp, sq = self._at(tasks.stick_pos, task, future), self._at(tasks.stick_quat, task, future)  # (K, 2, ·)
-        op, oq = self._at(tasks.object_pos, task, future), self._at(tasks.object_quat, task, future)
+        op, oq = self._at(tasks.object_pos, task, future), self.object_ref_quat(tasks, task, future, offset)
         parts.append(((sp - palm_pos) @ palm_rot).reshape(-1))
         parts.append(quat_mul(jnp.broadcast_to(palm_quat_inv, sq.shape), sq).reshape(-1))
         parts.append(((op - palm_pos) @ palm_rot).reshape(-1))
@@ -425,35 +464,47 @@ class RelocationEnv(HandTaskEnv):
         task = tasks.start_task[start]
         t = tasks.start_t[start]
         qpos, qvel = self.planned_qpos(tasks, task, t), self.planned_qvel(tasks, task, t)
+        offset = jnp.asarray(IDENTITY_QUAT, jnp.float32)  # the plan's own state is as planned
         if tasks.sim_qpos is not None:  # a simulated start: t is a multiple of the stride (draw_starts)
-            k = jnp.clip(t // self.config.simulated_stride, 0, tasks.sim_qpos.shape[1] - 1)
+            stride = self.config.simulated_stride
+            k = jnp.clip(t // stride, 0, tasks.sim_qpos.shape[1] - 1)
             use = tasks.start_sim[start] > 0
             qpos = jnp.where(use, tasks.sim_qpos[task, k], qpos)
             qvel = jnp.where(use, tasks.sim_qvel[task, k], qvel)
-        return self._start(tasks, task, t, start, qpos, qvel, params)
+            if self.config.object_rot_reference == "grasp":  # past the grasp: the offset of the first kept state from it on
+                t_g = self.grasp_step(tasks, task)
+                k_g = jnp.clip((t_g + stride - 1) // stride, 0, tasks.sim_qpos.shape[1] - 1)
+                a = self.object_qadr
+                grasped = quat_mul(quat_conj(self._at(tasks.object_quat, task, k_g * stride)), tasks.sim_qpos[task, k_g, a + 3:a + 7])
+                offset = jnp.where(use & (t_g >= 0) & (t > t_g), grasped, offset)
+        return self._start(tasks, task, t, start, qpos, qvel, params, offset)
 
     def reset_to(self, tasks: Tasks, task: jax.Array, qpos: jax.Array, qvel: jax.Array,
                  params: PhysicsParams | None = None) -> State:
         """Task ``task`` from its first step with the physics at ``qpos`` (nq,), ``qvel`` (nv,)
         (a simulated state, e.g. where the previous relocation of a sequence ended). Pure."""
-        return self._start(tasks, task, jnp.zeros((), jnp.int32), task, qpos, qvel, params)
+        return self._start(tasks, task, jnp.zeros((), jnp.int32), task, qpos, qvel, params,
+                           jnp.asarray(IDENTITY_QUAT, jnp.float32))
 
     def _start(self, tasks: Tasks, task: jax.Array, t: jax.Array, start: jax.Array, qpos: jax.Array, qvel: jax.Array,
-               params: PhysicsParams | None) -> State:
+               params: PhysicsParams | None, offset: jax.Array) -> State:
         delta = jnp.zeros(self.action_size)
         physics = self.base.backend.init(qpos, qvel, self.ctrl(delta, tasks, task, t), params)
-        terms = self._terms(physics, tasks, task, t)
+        offset = self.latch_offset(physics, tasks, task, t, offset)
+        terms = self._terms(physics, tasks, task, t, offset)
         d = terms.pop("_d")
         zero = jnp.zeros(())
-        return State(pipeline_state=physics, obs=self._observe(physics, tasks, task, t, d, delta), reward=zero,
+        return State(pipeline_state=physics, obs=self._observe(physics, tasks, task, t, d, delta, offset), reward=zero,
                      done=zero, metrics={k: zero for k in terms} | {"unstable": zero},
-                     info={"t": t, "t0": t, "task": task, "maneuver": start, "truncation": zero, "delta": delta})
+                     info={"t": t, "t0": t, "task": task, "maneuver": start, "truncation": zero, "delta": delta,
+                           "object_offset": offset})
 
     def step(self, state: State, action: jax.Array, tasks: Tasks, params: PhysicsParams | None = None) -> State:
         task, t = state.info["task"], state.info["t"] + 1
         delta = self.filtered_delta(action, state.info["delta"])
         physics, ok = self.base.guarded_step(state.pipeline_state, self.ctrl(delta, tasks, task, t), params)
-        terms = self._terms(physics, tasks, task, t)
+        offset = self.latch_offset(physics, tasks, task, t, state.info["object_offset"])
+        terms = self._terms(physics, tasks, task, t, offset)
         d = terms.pop("_d")
         log_reward = sum(v for k, v in terms.items() if k.startswith("reward/"))
         reward = jnp.where(ok, jnp.exp(log_reward), 0.0)
@@ -462,9 +513,10 @@ class RelocationEnv(HandTaskEnv):
         truncated = ended & jnp.logical_not(failed)
         metrics = {**state.metrics, **terms, "unstable": jnp.logical_not(ok).astype(jnp.float32)}
         return state.replace(
-            pipeline_state=physics, obs=self._observe(physics, tasks, task, t, d, delta), reward=reward,
+            pipeline_state=physics, obs=self._observe(physics, tasks, task, t, d, delta, offset), reward=reward,
             done=(failed | truncated).astype(jnp.float32), metrics=metrics,
-            info={**state.info, "t": t, "truncation": truncated.astype(jnp.float32), "delta": delta})
+            info={**state.info, "t": t, "truncation": truncated.astype(jnp.float32), "delta": delta,
+                  "object_offset": offset})
 
     @property
     def observation_size(self) -> int:
