@@ -321,7 +321,7 @@ def test_refusals(env) -> None:
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
-              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon"):
+              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
@@ -332,11 +332,13 @@ def test_refusals(env) -> None:
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
-    assert legacy.env.object_rot_reference == "plan"
+    assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
         RelocationConfig(hand_ctrl_margin=-0.1).validate()
     with pytest.raises(ConfigError, match="object_rot_reference='tips' is not allowed; allowed: plan, grasp"):
         RelocationConfig(object_rot_reference="tips").validate()
+    with pytest.raises(ConfigError, match="select_every_calls=-1 must be an integer ≥ 0"):
+        RelocateRunConfig(select_every_calls=-1).validate()
     with pytest.raises(ConfigError, match="close_refine_tasks=-1"):
         RelocateRunConfig(close_refine_tasks=-1).validate()
     with pytest.raises(ConfigError, match="close_refine_horizon=0"):
@@ -391,6 +393,13 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     assert [r["episode_len"] for r in straight["history"]] == [100, 110]
     assert resumed["policy"]["reward_per_step"] == straight["policy"]["reward_per_step"]
     assert (a / "res" / "eval.json").exists() and (a / "res" / "rollout.gif").exists()
+    # policy selection: the initial and the last policy evaluated on the training tasks (here the
+    # held-out plans too), the best kept — its held-out reward is its selection reward
+    assert [q["epoch"] for q in straight["selection"]] == [0, 2] and resumed["selection"] == straight["selection"]
+    best = max(straight["selection"], key=lambda q: (q["success"], q["reward_per_step"]))
+    assert straight["selected_epoch"] == best["epoch"]
+    assert straight["policy"]["mean_reward_per_step"] == pytest.approx(best["reward_per_step"], rel=1e-6)
+    assert (b / "final_policy.msgpack").exists() and (b / "policy.msgpack").exists()
     played = play(str(b), str(tmp_path / "play.gif"), 1)
     assert os.path.exists(played["gif"]) and played["distance_m"] == straight["policy"]["distance_m"][1]
     with pytest.raises(ConfigError, match="another config"):

@@ -52,7 +52,7 @@ BUDGET_NAMES = ("cpu", "paper")
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
-                 "close_refine_horizon": 60}
+                 "close_refine_horizon": 60, "select_every_calls": 0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan"}
@@ -151,6 +151,14 @@ class RelocateRunConfig:
     curriculum_step: int = 100
     curriculum_longest: int = 400
     ppo_changes: tuple[tuple[str, Any], ...] = ()  # (field, value) overrides of the budget (tests, trials)
+    # Policy selection: every this many jitted calls (and before the first and after the last) the
+    # policy is evaluated on the training tasks (the evaluation protocol: every task from t = 0,
+    # deterministic); the policy kept (``policy.msgpack``) is the one with the most relocations
+    # there (ties: reward per step); the last one is kept too (``final_policy.msgpack``) and both
+    # are evaluated on the held-out tasks. PPO raises the paper's tracking reward while the
+    # relocations fall: at the cpu budget the reward per step on the held-out tasks went 0.249
+    # (open loop) → 0.353 and the relocations 29 → 2 of 50 (notes of issue 12). 0: the last.
+    select_every_calls: int = 5
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
@@ -159,6 +167,9 @@ class RelocateRunConfig:
         self.env.validate()
         if self.throw_tasks < 0:
             raise ConfigError(f"throw_tasks={self.throw_tasks} must be ≥ 0")
+        if not (isinstance(self.select_every_calls, int) and self.select_every_calls >= 0):
+            raise ConfigError(f"select_every_calls={self.select_every_calls!r} must be an integer ≥ 0 (jitted calls; "
+                              "0: keep the last policy)")
         if self.num_epochs is not None and self.num_epochs < 1:  # 0 used to mean the budget's
             raise ConfigError(f"num_epochs={self.num_epochs} must be ≥ 1 (or unset: the budget's)")
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
@@ -610,15 +621,35 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     tr, dp, reset_all = _program(env, ppo, lay)
     ts = dp.init(jax.random.fold_in(key, 3), train_tasks)
     history: list[dict] = []
+    selection: list[dict] = []  # the policy-selection evaluations on the training tasks
     ckpt = os.path.join(out_dir, CHECKPOINT)
+    policy_path = os.path.join(out_dir, POLICY)
     done_calls = 0
     if os.path.exists(ckpt) and not overwrite:  # written by any layout: the state on disk is global
         host, extra = load_state(ckpt, ts)
         ts = dp.from_host(host)
         history, done_calls = extra["history"], int(extra["calls"])
+        selection = extra.get("selection", [])
         if progress:
             print(f"resumed from {ckpt} after {done_calls} calls (epoch {int(host.epoch)})", flush=True)
     n_calls = ppo.num_epochs // ppo.epochs_per_call
+    select_bank = (make_tasks(env, s["grip"], s["train_plans"], jax.random.fold_in(key, 1))
+                   if config.select_every_calls and lay.is_coordinator else None)
+
+    def select(epoch: int, host_state) -> None:
+        """Evaluate the policy on the training tasks; keep it (``policy.msgpack``) if it is the best so far."""
+        r = evaluate(env, select_bank, tr.policy_mean, (host_state.normalizer, host_state.params))
+        row = {"epoch": epoch, "success": r["success_rate"], "reward_per_step": r["mean_reward_per_step"],
+               "carried_share": r["carried_share"]}
+        if not selection or (row["success"], row["reward_per_step"]) > max((q["success"], q["reward_per_step"]) for q in selection):
+            save_policy(policy_path, host_state.normalizer, host_state.params)
+        selection.append(row)
+        if progress:
+            print(f"policy at epoch {epoch} on the {select_bank.n_tasks} training tasks: success {row['success']:.2f}, "
+                  f"reward/step {row['reward_per_step']:.4f}", flush=True)
+
+    if select_bank is not None and done_calls == 0:
+        select(0, dp.to_host(ts))
     t_train = time.perf_counter() - (history[-1]["wall_s"] if history else 0.0)
     for call in range(done_calls, n_calls):
         if stop_after is not None and call - done_calls >= stop_after:
@@ -635,8 +666,10 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                "reward_per_step": float(np.mean(metrics["reward"])), "lost_per_step": float(np.mean(metrics["lost"]))}
         history.append(row)
         host = dp.to_host(ts)  # every process takes part in the gather
+        if select_bank is not None and ((call + 1) % config.select_every_calls == 0 or call + 1 == n_calls):
+            select(row["epoch"], host)
         if lay.is_coordinator:
-            save_state(ckpt, host, {"history": history, "calls": call + 1})
+            save_state(ckpt, host, {"history": history, "calls": call + 1, "selection": selection})
         distributed.barrier("relocate: checkpoint written")
         if progress:
             eta = wall / (call + 1) * (n_calls - call - 1)
@@ -647,10 +680,18 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     if not lay.is_coordinator:
         return {"process": lay.process_id, "train_wall_s": train_s}
 
-    save_policy(os.path.join(out_dir, POLICY), ts.normalizer, ts.params)
     t_eval = time.perf_counter()
-    state = (ts.normalizer, ts.params)
+    final_state = (ts.normalizer, ts.params)
+    final: dict[str, Any] = {}
+    if selection:
+        save_policy(os.path.join(out_dir, FINAL_POLICY), ts.normalizer, ts.params)
+        state = load_policy(policy_path, env, tr)
+        final = evaluate(env, eval_tasks, tr.policy_mean, final_state)
+    else:
+        save_policy(policy_path, ts.normalizer, ts.params)
+        state = final_state
     trained = evaluate(env, eval_tasks, tr.policy_mean, state)
+    selected = max(selection, key=lambda q: (q["success"], q["reward_per_step"])) if selection else None
     if not len(s["throw_plans"].get("n_steps", ())) and config.throw_tasks:  # a setup from before throws existed
         s["throw_plans"] = plan_throws(config, grip_planner(config, env, s["grip"]))
         save_setup(setup_path, s)
@@ -673,6 +714,10 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
               "open_loop_success": open_loop["success_rate"],
               "policy_carried_share": trained["carried_share"], "open_loop_carried_share": open_loop["carried_share"],
+              "selected_epoch": selected["epoch"] if selected else ppo.num_epochs,
+              "final_policy_success": final["success_rate"] if final else trained["success_rate"],
+              "final_policy_carried_share": final["carried_share"] if final else trained["carried_share"],
+              "selection": selection,
               "throw_success": throws["policy"]["success_rate"] if throws else None,
               "throw_open_loop_success": throws["open_loop"]["success_rate"] if throws else None,
               "throw_tasks": len(throws["policy"]["success"]) if throws else 0,
@@ -688,12 +733,13 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     os.makedirs(results_dir, exist_ok=True)
     write_json(record, os.path.join(results_dir, "eval.json"))
     plot_history(history, open_loop["mean_reward_per_step"], os.path.join(results_dir, "learning_curve.png"),
-                 f"relocation, {config.style}, budget {config.budget}, seed {config.seed}")
+                 f"relocation, {config.style}, budget {config.budget}, seed {config.seed}", selection)
     render_task(env, trained["_qpos"][:, 0], os.path.join(results_dir, "rollout.gif"))
     return record
 
 
-POLICY = "policy.msgpack"
+POLICY = "policy.msgpack"  # the selected policy (``RelocateRunConfig.select_every_calls``), or the last
+FINAL_POLICY = "final_policy.msgpack"  # the last policy, where one was selected
 
 
 def save_policy(path: str, normalizer: Any, params: Any) -> None:
@@ -704,10 +750,30 @@ def save_policy(path: str, normalizer: Any, params: Any) -> None:
     atomic_write_bytes(path, serialization.msgpack_serialize(serialization.to_state_dict(state)))
 
 
-def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
-    """Reload a finished run's policy, play held-out task ``task`` and render it (GIF)."""
+def load_policy(path: str, env: RelocationEnv, tr) -> tuple[Any, Any]:
+    """(normalizer, params) as ``save_policy`` wrote them for trainer ``tr``'s networks; a file
+    of another shape is refused."""
     from brax.training.acme import running_statistics, specs
     from flax import serialization
+
+    from brax.training.agents.ppo.losses import PPONetworkParams
+
+    template = {"normalizer": running_statistics.init_state(specs.Array((env.observation_size,), jnp.float32)),
+                "params": {"policy": tr.network.policy_network.init(jax.random.key(0)),
+                           "value": tr.network.value_network.init(jax.random.key(0))}}
+    with open(path, "rb") as f:
+        try:
+            state = serialization.msgpack_restore(f.read())
+            normalizer = serialization.from_state_dict(template["normalizer"], state["normalizer"])
+            policy = serialization.from_state_dict(template["params"]["policy"], state["params"]["policy"])
+            value = serialization.from_state_dict(template["params"]["value"], state["params"]["value"])
+        except Exception as exc:
+            raise ConfigError(f"{path} does not hold this run's policy ({type(exc).__name__}: {exc})") from None
+    return normalizer, PPONetworkParams(policy=policy, value=value)
+
+
+def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
+    """Reload a finished run's policy, play held-out task ``task`` and render it (GIF)."""
 
     cfg_path, policy_path = os.path.join(run_dir, "config.json"), os.path.join(run_dir, POLICY)
     for path in (cfg_path, policy_path, os.path.join(run_dir, SETUP)):
@@ -721,18 +787,8 @@ def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
     if not 0 <= task < tasks.n_tasks:
         raise ConfigError(f"task={task} is out of range; allowed: 0 … {tasks.n_tasks - 1}")
     tr = _program(env, config.ppo())[0]
-    template = {"normalizer": running_statistics.init_state(specs.Array((env.observation_size,), jnp.float32)),
-                "params": {"policy": tr.network.policy_network.init(jax.random.key(0)),
-                           "value": tr.network.value_network.init(jax.random.key(0))}}
-    with open(policy_path, "rb") as f:
-        try:
-            state = serialization.msgpack_restore(f.read())
-            normalizer = serialization.from_state_dict(template["normalizer"], state["normalizer"])
-            policy_params = serialization.from_state_dict(template["params"]["policy"], state["params"]["policy"])
-        except Exception as exc:
-            raise ConfigError(f"{policy_path} does not hold this run's policy ({type(exc).__name__}: {exc})") from None
-
-    result = evaluate(env, tasks, _apply_policy(tr), (normalizer, policy_params))
+    normalizer, params = load_policy(policy_path, env, tr)
+    result = evaluate(env, tasks, _apply_policy(tr), (normalizer, params.policy))
     path = render_task(env, result["_qpos"][:, task], out or os.path.join(run_dir, f"play_task{task}.gif"))
     return {"gif": path, "success": result["success"][task], "distance_m": result["distance_m"][task]}
 
@@ -751,7 +807,10 @@ def _apply_policy(tr):
     return _APPLY[id(tr)][1]
 
 
-def plot_history(history: list[dict], open_loop_reward: float, path: str, title: str) -> str:
+def plot_history(history: list[dict], open_loop_reward: float, path: str, title: str,
+                 selection: list[dict] | None = None) -> str:
+    """Training reward per step and the curriculum's episode length against env steps; with
+    ``selection``, the policy's success on the training tasks (right axis)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -763,7 +822,14 @@ def plot_history(history: list[dict], open_loop_reward: float, path: str, title:
     steps = [r["env_steps"] / 1e6 for r in history]
     ax[0].plot(steps, [r["reward_per_step"] for r in history], "o-", label="training reward per step")
     ax[0].set_xlabel("env steps (M)")
-    ax[0].legend()
+    ax[0].legend(loc="upper left")
+    if selection and history:
+        per_epoch = history[-1]["env_steps"] / history[-1]["epoch"] / 1e6
+        right = ax[0].twinx()
+        right.plot([q["epoch"] * per_epoch for q in selection], [q["success"] for q in selection], "s--", color="C3",
+                   label="success, training tasks (policy selection)")
+        right.set_ylim(0, 1)
+        right.legend(loc="lower right")
     ax[1].plot(steps, [r["episode_len"] for r in history], "o-")
     ax[1].set_xlabel("env steps (M)")
     ax[1].set_ylabel("curriculum episode length (steps)")
