@@ -132,6 +132,13 @@ def test_reward_terms_on_a_known_state(env, tasks) -> None:
     far = p.replace(qpos=jnp.asarray(d.qpos, jnp.float32), sensordata=jnp.asarray(d.sensordata, jnp.float32))
     assert float(env._terms(far, tasks, task, t)["lost"]) == 1.0
     assert s.obs.shape == (env.observation_size,) and bool(jnp.all(jnp.isfinite(s.obs)))
+    # the two reward forms on the moved box's terms: exp of the sum, or the mean of the exps
+    moved = env._terms(p.replace(qpos=p.qpos.at[env.object_qadr].add(0.01)), tasks, task, t)
+    logs = np.array([float(moved[f"reward/{k}"]) for k in ("hand", "chop_pos", "chop_rot", "obj_pos", "obj_rot", "contact")])
+    assert float(env.reward(moved)) == pytest.approx(np.exp(logs.sum()), rel=1e-5)
+    terms_env = RelocationEnv(dataclasses.replace(env.config, reward_form="terms"))
+    assert float(terms_env.reward(moved)) == pytest.approx(np.mean(np.exp(logs)), rel=1e-5)
+    assert float(terms_env.reward(moved)) == pytest.approx((5 + np.exp(-0.4)) / 6, abs=1e-3)
 
 
 CARRY_FROM = 10  # the synthetic plans' first carry step in the orientation-reference test
@@ -337,6 +344,8 @@ def test_refusals(env) -> None:
         RelocationConfig(hand_ctrl_margin=-0.1).validate()
     with pytest.raises(ConfigError, match="object_rot_reference='tips' is not allowed; allowed: plan, grasp"):
         RelocationConfig(object_rot_reference="tips").validate()
+    with pytest.raises(ConfigError, match="reward_form='sum' is not allowed; allowed: product, terms"):
+        RelocationConfig(reward_form="sum").validate()
     with pytest.raises(ConfigError, match="select_every_calls=-1 must be an integer ≥ 0"):
         RelocateRunConfig(select_every_calls=-1).validate()
     with pytest.raises(ConfigError, match="close_refine_tasks=-1"):

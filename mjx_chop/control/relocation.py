@@ -67,6 +67,7 @@ REWARD_SCALES = {"hand": 10.0, "chop_pos": 40.0, "chop_rot": 10.0, "obj_pos": 40
 CARRIED_SHARE_OF_LIFT = 0.5
 CARRY_JUDGED_LIFT = 0.003  # m
 OBJECT_ROT_REFERENCES = ("plan", "grasp")  # ``RelocationConfig.object_rot_reference``
+REWARD_FORMS = ("product", "terms")  # ``RelocationConfig.reward_form``
 CARRY_PHASE = PHASES.index("relocate")
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 # Where the object waits while the grip settles (a table corner, far from the hand).
@@ -124,6 +125,11 @@ class RelocationConfig:
     # with "plan" a carried box scores obj_rot ≈ −4 per step and the carry's reward is as small
     # carried as dropped (notes of issue 12).
     object_rot_reference: str = "grasp"
+    # "product": r = exp(Σ_k reward/k), the paper's; "terms": r = mean_k exp(reward/k) (each term
+    # pays on its own, as DeepMimic's sum of exponentials). With the product the carry pays
+    # ~0.01–0.05 per step whether the box is carried or left on the table, against 0.4–0.6 in
+    # the approach (notes of issue 12).
+    reward_form: str = "product"
     lost_grip_distance: float = 0.04  # m, a stick centre from its planned place in the palm
     lost_grip_angle: float = 0.5  # rad, a stick axis from its planned direction in the palm
     object_lost_distance: float | None = 0.05  # m, object from its plan → done; None: never
@@ -177,6 +183,8 @@ class RelocationConfig:
         if self.object_rot_reference not in OBJECT_ROT_REFERENCES:
             raise ConfigError(f"object_rot_reference={self.object_rot_reference!r} is not allowed; allowed: "
                               f"{', '.join(OBJECT_ROT_REFERENCES)}")
+        if self.reward_form not in REWARD_FORMS:
+            raise ConfigError(f"reward_form={self.reward_form!r} is not allowed; allowed: {', '.join(REWARD_FORMS)}")
         if set(self.reward_scales) != set(REWARD_SCALES):
             raise ConfigError(f"reward_scales has terms {sorted(self.reward_scales)}; allowed: exactly {sorted(REWARD_SCALES)}")
         for k, v in self.reward_scales.items():
@@ -391,6 +399,14 @@ class RelocationEnv(HandTaskEnv):
                 "object_error": obj_err, "stick_pos_error": errors["chop_pos"], "grip_error": jnp.sum(grip_err), "lost": lost.astype(jnp.float32),
                 "_d": d}
 
+    def reward(self, terms: dict[str, jax.Array]) -> jax.Array:
+        """The step's reward from its terms (``reward/k`` = −scale_k·error_k): "product"
+        exp(Σ_k reward/k) (the paper's), or "terms" the mean over k of exp(reward/k)."""
+        logs = [terms[f"reward/{k}"] for k in REWARD_SCALES]
+        if self.config.reward_form == "terms":
+            return sum(jnp.exp(v) for v in logs) / len(logs)
+        return jnp.exp(sum(logs))
+
     def _observe(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, d: jax.Array, delta: jax.Array,
                  offset: jax.Array) -> jax.Array:
         c = self.config
@@ -506,8 +522,7 @@ class RelocationEnv(HandTaskEnv):
         offset = self.latch_offset(physics, tasks, task, t, state.info["object_offset"])
         terms = self._terms(physics, tasks, task, t, offset)
         d = terms.pop("_d")
-        log_reward = sum(v for k, v in terms.items() if k.startswith("reward/"))
-        reward = jnp.where(ok, jnp.exp(log_reward), 0.0)
+        reward = jnp.where(ok, self.reward(terms), 0.0)
         failed = jnp.logical_not(ok) | (terms["lost"] > 0)
         ended = (t - state.info["t0"] >= tasks.episode_len) | (t >= tasks.n_steps[task] - 1)
         truncated = ended & jnp.logical_not(failed)

@@ -55,7 +55,8 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "close_refine_horizon": 60, "select_every_calls": 0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
-                     "hand_ctrl_margin": 0.0, "object_rot_reference": "plan"}
+                     "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
+                     "reward_form": "product"}
 # Fields removed since, with the value under which dropping them changes nothing.
 REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)

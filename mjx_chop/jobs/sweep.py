@@ -47,7 +47,8 @@ from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 # no closing action, no closing refinement, finger targets within the joint ranges, the plan's
 # object orientation throughout. Rerun them with the run's defaults and drop these.
 SWEEP_RUN_PINNED = {"close_refine_tasks": 0, "close_refine_horizon": 60, "select_every_calls": 0}
-SWEEP_ENV_PINNED = {"close_action_scale": 0.0, "hand_ctrl_margin": 0.0, "object_rot_reference": "plan"}
+SWEEP_ENV_PINNED = {"close_action_scale": 0.0, "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
+                    "reward_form": "product"}
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
 PAPER_VALUES: dict[str, list] = {
     "solimp": [[0.85, 0.9, 0.001], [0.9, 0.95, 0.001], [0.95, 0.99, 0.001], [0.99, 0.999, 0.001]],
