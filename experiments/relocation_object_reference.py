@@ -7,7 +7,9 @@ per ``RelocationConfig.object_rot_reference`` ("plan": the planner's orientation
 the same in both (the reference changes the reward and the observation, not the targets), so
 the comparison is of what each reward pays on the same motions: per phase, the mean reward per
 step and the mean obj_rot term over the tasks whose box was carried and over those where it was
-not (``judge``'s "carried"), and the carried/not ratio of the carry phase's reward.
+not (``judge``'s "carried"), and the carried/not ratio of the carry phase's reward. Where the run
+folder holds a policy (``policy.msgpack``), the same for the policy under the run's own reference
+(its observations depend on it), per phase over all tasks: what PPO gains against the open loop.
 
 Run: .venv/bin/python experiments/relocation_object_reference.py [RUN_DIR]  (default
 runs/relocate/standard; about 3 minutes on 2 cores) →
@@ -26,16 +28,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_chop.control.relocation import PHASES, OBJECT_ROT_REFERENCES, RelocationEnv, Tasks, judge, make_tasks
+from mjx_chop.control.relocation import PHASES, OBJECT_ROT_REFERENCES, REWARD_SCALES, RelocationEnv, Tasks, judge, make_tasks
 from mjx_chop.io import provenance, write_json
-from mjx_chop.jobs.relocate import SETUP, RelocateRunConfig, load_setup
+from mjx_chop.jobs.relocate import POLICY, SETUP, RelocateRunConfig, _program, load_policy, load_setup
 
 OUT = "experiments/results/relocation_object_reference.json"
 
 
-def play_open_loop(env: RelocationEnv, tasks: Tasks, steps: int) -> dict[str, np.ndarray]:
-    """Every task from t = 0 with zero action, without resets: per step (steps, N) the reward
-    and the obj_rot term; the object's centre (steps, N, 3) and speed for ``judge``."""
+def play(env: RelocationEnv, tasks: Tasks, steps: int, policy=None) -> dict[str, np.ndarray]:
+    """Every task from t = 0 with zero action (``policy`` None) or ``policy(obs)``, without
+    resets: per step (steps, N) the reward and each reward term; the object's centre
+    (steps, N, 3) and speed for ``judge``."""
     n = tasks.n_tasks
     bank = dataclasses.replace(tasks, start_task=jnp.arange(n, dtype=jnp.int32), start_t=jnp.zeros(n, jnp.int32),
                                episode_len=jnp.asarray(10 ** 6, jnp.int32))
@@ -45,15 +48,18 @@ def play_open_loop(env: RelocationEnv, tasks: Tasks, steps: int) -> dict[str, np
         start = jax.vmap(env.reset, in_axes=(None, None, 0))(jax.random.key(0), bank, jnp.arange(n))
 
         def body(s, _):
-            nxt = jax.vmap(env.step, in_axes=(0, 0, None))(s, jnp.zeros((n, env.action_size)), bank)
+            action = jnp.zeros((n, env.action_size)) if policy is None else policy(s.obs)
+            nxt = jax.vmap(env.step, in_axes=(0, 0, None))(s, action, bank)
             pos, _, vel = jax.vmap(env.object_world)(nxt.pipeline_state)
-            return nxt, (nxt.reward, nxt.metrics["reward/obj_rot"], pos, jnp.linalg.norm(vel, axis=-1))
+            terms = {k: nxt.metrics[f"reward/{k}"] for k in REWARD_SCALES}
+            return nxt, (nxt.reward, terms, pos, jnp.linalg.norm(vel, axis=-1))
 
         _, out = jax.lax.scan(body, start, None, length=steps)
         return out
 
-    reward, obj_rot, pos, speed = (np.asarray(a) for a in run(bank))
-    return {"reward": reward, "obj_rot": obj_rot, "object_pos": pos, "object_speed": speed}
+    reward, terms, pos, speed = run(bank)
+    return {"reward": np.asarray(reward), "terms": {k: np.asarray(v) for k, v in terms.items()},
+            "object_pos": np.asarray(pos), "object_speed": np.asarray(speed)}
 
 
 def per_phase(values: np.ndarray, tasks: Tasks, rows: np.ndarray) -> dict[str, float | None]:
@@ -86,7 +92,7 @@ def main() -> None:
         env = s["env"]
         tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(jax.random.key(cfg.seed), 2))
         steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
-        played = play_open_loop(env, tasks, steps)
+        played = play(env, tasks, steps)
         verdict = judge(env, tasks, played)
         if carried is None:
             carried = verdict["carried"].astype(bool)
@@ -99,9 +105,22 @@ def main() -> None:
         row = {"object_rot_reference": reference, "tasks": tasks.n_tasks, "carried": int(held.sum()),
                "not_carried": int(left.sum()), "relocated": int(verdict["success"].sum()),
                "reward_per_step_carried": reward_carried, "reward_per_step_not_carried": reward_left,
-               "obj_rot_term_carried": per_phase(played["obj_rot"], tasks, held),
-               "obj_rot_term_not_carried": per_phase(played["obj_rot"], tasks, left),
+               "obj_rot_term_carried": per_phase(played["terms"]["obj_rot"], tasks, held),
+               "obj_rot_term_not_carried": per_phase(played["terms"]["obj_rot"], tasks, left),
                "carry_reward_ratio_carried_over_not": None if carry_ratio is None else round(carry_ratio, 3)}
+        everyone = np.ones(tasks.n_tasks, bool)
+        row["open_loop_all_tasks"] = {"reward": per_phase(played["reward"], tasks, everyone),
+                                      **{k: per_phase(v, tasks, everyone) for k, v in played["terms"].items()}}
+        policy_path = os.path.join(run_dir, POLICY)
+        if os.path.exists(policy_path) and reference == config.env.object_rot_reference:
+            # the run's policy in its own env (its observations depend on the reference)
+            tr = _program(env, config.ppo())[0]
+            state = load_policy(policy_path, env, tr)
+            by_policy = play(env, tasks, steps, lambda obs: tr.policy_mean(state[0], state[1], obs))
+            v = judge(env, tasks, by_policy)
+            row["policy_all_tasks"] = {"relocated": int(v["success"].sum()), "carried": int((v["carried"] & judged).sum()),
+                                       "reward": per_phase(by_policy["reward"], tasks, everyone),
+                                       **{k: per_phase(x, tasks, everyone) for k, x in by_policy["terms"].items()}}
         rows.append(row)
         print(json.dumps({k: row[k] for k in ("object_rot_reference", "carried", "not_carried",
                                               "carry_reward_ratio_carried_over_not")}), flush=True)
