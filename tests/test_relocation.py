@@ -135,10 +135,11 @@ def test_reward_terms_on_a_known_state(env, tasks) -> None:
     # the two reward forms on the moved box's terms: exp of the sum, or the mean of the exps
     moved = env._terms(p.replace(qpos=p.qpos.at[env.object_qadr].add(0.01)), tasks, task, t)
     logs = np.array([float(moved[f"reward/{k}"]) for k in ("hand", "chop_pos", "chop_rot", "obj_pos", "obj_rot", "contact")])
-    assert float(env.reward(moved)) == pytest.approx(np.exp(logs.sum()), rel=1e-5)
-    terms_env = RelocationEnv(dataclasses.replace(env.config, reward_form="terms"))
-    assert float(terms_env.reward(moved)) == pytest.approx(np.mean(np.exp(logs)), rel=1e-5)
-    assert float(terms_env.reward(moved)) == pytest.approx((5 + np.exp(-0.4)) / 6, abs=1e-3)
+    assert env.config.reward_form == "terms"
+    assert float(env.reward(moved)) == pytest.approx(np.mean(np.exp(logs)), rel=1e-5)
+    assert float(env.reward(moved)) == pytest.approx((5 + np.exp(-0.4)) / 6, abs=1e-3)
+    product_env = RelocationEnv(dataclasses.replace(env.config, reward_form="product"))
+    assert float(product_env.reward(moved)) == pytest.approx(np.exp(logs.sum()), rel=1e-5)
 
 
 CARRY_FROM = 10  # the synthetic plans' first carry step in the orientation-reference test

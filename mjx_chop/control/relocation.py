@@ -128,8 +128,11 @@ class RelocationConfig:
     # "product": r = exp(Σ_k reward/k), the paper's; "terms": r = mean_k exp(reward/k) (each term
     # pays on its own, as DeepMimic's sum of exponentials). With the product the carry pays
     # ~0.01–0.05 per step whether the box is carried or left on the table, against 0.4–0.6 in
-    # the approach (notes of issue 12).
-    reward_form: str = "product"
+    # the approach, and PPO trades the grasp for approach tracking: at the cpu budget the
+    # policy's relocations on the training tasks fell 0.39 → 0.11 in 40 epochs; with "terms"
+    # 0.39 → 0.47 at epoch 80; held out, the selected policy 18 → 22 of 50 (carried 17 → 27), the
+    # last one 5 → 12 (notes of issue 12).
+    reward_form: str = "terms"
     lost_grip_distance: float = 0.04  # m, a stick centre from its planned place in the palm
     lost_grip_angle: float = 0.5  # rad, a stick axis from its planned direction in the palm
     object_lost_distance: float | None = 0.05  # m, object from its plan → done; None: never
