@@ -4,7 +4,7 @@ Loads a finished relocation run (``runs/relocate/STYLE``: config, setup, ``polic
 rebuilds its held-out tasks and plays every task from t = 0 with the action set to Gaussian
 noise of a given size (action units: 0.05 rad on a finger target before the 0.1 low-pass
 filter, 0.01 rad on an arm target, 0.25 of the closing direction), several seeds each, then
-the run's kept policy. Per case: relocated and carried counts (``judge``) and the mean |action|.
+the run's kept policy, alone and with the smaller noise. Per case: relocated and carried counts (``judge``) and the mean |action|.
 If the open loop's count drops for noise far below anything a policy would notice, the single
 deterministic open-loop replay is one draw of a chaotic outcome, and the baseline is its spread.
 
@@ -62,7 +62,8 @@ def main() -> None:
 
         return jax.lax.scan(body, start, jax.random.split(key, steps))[1]
 
-    cases = [("noise", v, seed) for v in NOISE for seed in (SEEDS if v > 0 else (0,))] + [("policy", 0.0, 0)]
+    cases = [("noise", v, seed) for v in NOISE for seed in (SEEDS if v > 0 else (0,))]
+    cases += [("policy", v, seed) for v in NOISE[:2] for seed in (SEEDS if v > 0 else (0,))]
     rows = []
     for kind, scale, seed in cases:
         pos, speed, reward, act = play(jax.random.key(seed), jnp.float32(scale), jnp.float32(kind == "policy"))
@@ -72,7 +73,13 @@ def main() -> None:
                "success": v["success"].astype(int).tolist()}
         rows.append(row)
         print({k: row[k] for k in ("case", "noise", "seed", "relocated", "carried")}, flush=True)
-    write_json({"tasks": n, "rows": rows, "wall_s": round(time.perf_counter() - t0, 1), "provenance": origin}, OUT)
+    summary = {}
+    for kind in ("noise", "policy"):
+        noisy = [r["relocated"] for r in rows if r["case"] == kind and r["noise"] > 0]
+        summary[kind] = {"deterministic": next(r["relocated"] for r in rows if r["case"] == kind and r["noise"] == 0),
+                         "noisy_mean": float(np.mean(noisy)), "noisy_min": int(min(noisy)), "noisy_max": int(max(noisy))}
+    print(summary, flush=True)
+    write_json({"tasks": n, "summary": {"open_loop": summary["noise"], "policy": summary["policy"]}, "rows": rows, "wall_s": round(time.perf_counter() - t0, 1), "provenance": origin}, OUT)
 
 
 if __name__ == "__main__":
