@@ -21,7 +21,8 @@ maneuver).
   close the sticks together along w, ``RelocationConfig.close_action_scale``). The
   policy is residual on the planned targets: zero action replays the plan open-loop (the
   baseline of the evaluation), a choice of ours (the paper adds δq to the grip pose q*).
-* Reward r = exp(Σ_k reward/k), reward/k = −scale_k · error_k (``RelocationConfig.reward_scales``,
+* Reward r = mean_k exp(reward/k) (``RelocationConfig.reward_form`` "terms"; "product":
+  exp(Σ_k reward/k), the paper's), reward/k = −scale_k · error_k (``RelocationConfig.reward_scales``,
   SPEC §5): hand ‖q_hand − q̃_hand‖, chop_pos Σ_i ‖p_i − p̃_i‖, chop_rot Σ_i Θ_i (stick axes, as
   the maneuvers), obj_pos ‖p_obj − p̃_obj‖, obj_rot Θ(o_obj, õ_obj) (full quaternion angle;
   from the plan's first carry step on, õ_obj is replanned on the object as grasped:
@@ -365,6 +366,10 @@ class RelocationEnv(HandTaskEnv):
         ref = self._at(tasks.object_quat, task, t)
         return quat_mul(ref, jnp.broadcast_to(offset, ref.shape))
 
+    def grasped_offset(self, tasks: Tasks, task: jax.Array, t: jax.Array, o_quat: jax.Array) -> jax.Array:
+        """(4,) õ(t)⁻¹·o: the object's orientation ``o_quat`` (4,) against the plan's at step t."""
+        return quat_mul(quat_conj(self._at(tasks.object_quat, task, t)), o_quat)
+
     def latch_offset(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, offset: jax.Array) -> jax.Array:
         """(4,) the orientation offset after step t: at the plan's first carry step (with
         ``object_rot_reference`` "grasp") õ(t)⁻¹·o(t), the object's orientation in physics
@@ -372,8 +377,7 @@ class RelocationEnv(HandTaskEnv):
         if self.config.object_rot_reference != "grasp":
             return offset
         _, o_quat, _ = self.object_world(p)
-        grasped = quat_mul(quat_conj(self._at(tasks.object_quat, task, t)), o_quat)
-        return jnp.where(t == self.grasp_step(tasks, task), grasped, offset)
+        return jnp.where(t == self.grasp_step(tasks, task), self.grasped_offset(tasks, task, t, o_quat), offset)
 
     def _terms(self, p, tasks: Tasks, task: jax.Array, t: jax.Array, offset: jax.Array | None = None) -> dict[str, jax.Array]:
         c = self.config
@@ -494,7 +498,7 @@ class RelocationEnv(HandTaskEnv):
                 t_g = self.grasp_step(tasks, task)
                 k_g = jnp.clip((t_g + stride - 1) // stride, 0, tasks.sim_qpos.shape[1] - 1)
                 a = self.object_qadr
-                grasped = quat_mul(quat_conj(self._at(tasks.object_quat, task, k_g * stride)), tasks.sim_qpos[task, k_g, a + 3:a + 7])
+                grasped = self.grasped_offset(tasks, task, k_g * stride, tasks.sim_qpos[task, k_g, a + 3:a + 7])
                 offset = jnp.where(use & (t_g >= 0) & (t > t_g), grasped, offset)
         return self._start(tasks, task, t, start, qpos, qvel, params, offset)
 

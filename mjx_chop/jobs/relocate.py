@@ -642,7 +642,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         r = evaluate(env, select_bank, tr.policy_mean, (host_state.normalizer, host_state.params))
         row = {"epoch": epoch, "success": r["success_rate"], "reward_per_step": r["mean_reward_per_step"],
                "carried_share": r["carried_share"]}
-        if not selection or (row["success"], row["reward_per_step"]) > max((q["success"], q["reward_per_step"]) for q in selection):
+        if not selection or selection_score(row) > max(map(selection_score, selection)):
             save_policy(policy_path, host_state.normalizer, host_state.params)
         selection.append(row)
         if progress:
@@ -692,7 +692,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         save_policy(policy_path, ts.normalizer, ts.params)
         state = final_state
     trained = evaluate(env, eval_tasks, tr.policy_mean, state)
-    selected = max(selection, key=lambda q: (q["success"], q["reward_per_step"])) if selection else None
+    selected = max(selection, key=selection_score) if selection else None
     if not len(s["throw_plans"].get("n_steps", ())) and config.throw_tasks:  # a setup from before throws existed
         s["throw_plans"] = plan_throws(config, grip_planner(config, env, s["grip"]))
         save_setup(setup_path, s)
@@ -737,6 +737,11 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                  f"relocation, {config.style}, budget {config.budget}, seed {config.seed}", selection)
     render_task(env, trained["_qpos"][:, 0], os.path.join(results_dir, "rollout.gif"))
     return record
+
+
+def selection_score(row: dict) -> tuple[float, float]:
+    """What policy selection ranks an evaluation by: relocations, then reward per step."""
+    return row["success"], row["reward_per_step"]
 
 
 POLICY = "policy.msgpack"  # the selected policy (``RelocateRunConfig.select_every_calls``), or the last
