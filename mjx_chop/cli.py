@@ -493,9 +493,9 @@ def cmd_relocate(args: argparse.Namespace) -> int:
         carried = "".join(f", {who} carried {share:.2f}" for who, share in
                           (("policy", rec.get("policy_carried_share")), ("open loop", rec.get("open_loop_carried_share")))
                           if share is not None)
-        print(f"success on {rec['tasks']} held-out tasks: policy {rec['policy_success']:.2f}, open-loop plan "
-              f"{rec['open_loop_success']:.2f}{carried} ({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); "
-              f"written {results}")
+        print(f"success on {rec['tasks']} held-out tasks (mean of {rec.get('eval_replays', 1)} replays): policy "
+              f"{rec['policy_success']:.2f}, open-loop plan {rec['open_loop_success']:.2f}{carried} "
+              f"({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); written {results}")
     return 0
 
 

@@ -329,7 +329,8 @@ def test_refusals(env) -> None:
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
-              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls"):
+              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls",
+              "eval_replays", "eval_noise", "task_sampling_temperature"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
@@ -341,6 +342,7 @@ def test_refusals(env) -> None:
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
+    assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
         RelocationConfig(hand_ctrl_margin=-0.1).validate()
     with pytest.raises(ConfigError, match="object_rot_reference='tips' is not allowed; allowed: plan, grasp"):
@@ -358,6 +360,14 @@ def test_refusals(env) -> None:
     with pytest.raises(ConfigError, match="needs calibrate_drive"):
         RelocateRunConfig(calibrate_drive=False).validate()
     RelocateRunConfig(calibrate_drive=False, close_refine_tasks=0).validate()
+    with pytest.raises(ConfigError, match="eval_replays=0 must be an integer ≥ 1"):
+        RelocateRunConfig(eval_replays=0).validate()
+    with pytest.raises(ConfigError, match="eval_noise=-0.1 must be ≥ 0"):
+        RelocateRunConfig(eval_noise=-0.1).validate()
+    with pytest.raises(ConfigError, match="task_sampling_temperature=0.1 must be > 0 with select_every_calls > 0"):
+        RelocateRunConfig(task_sampling_temperature=0.1, select_every_calls=0).validate()
+    with pytest.raises(ConfigError, match="task_sampling_temperature=0 must be > 0"):
+        RelocateRunConfig(task_sampling_temperature=0).validate()
     assert RelocateRunConfig.from_dict(RelocateRunConfig().to_dict()) == RelocateRunConfig()
     # a removed option reads when it held its no-op value, and is refused otherwise
     removed = RelocateRunConfig().to_dict()
@@ -388,12 +398,29 @@ def tiny_relocation_run(env: RelocationEnv | None = None):
     return env, cfg, fake_setup
 
 
+def test_task_importance_sampling_draws_the_low_reward_tasks(env, tasks) -> None:
+    """``task_logits`` from a selection row's per-task rewards: P ∝ exp(−r/τ); ``draw_starts``
+    draws the start tasks with them (a task 10 τ better-rewarded is ~e^10 times rarer)."""
+    from mjx_chop.jobs.relocate import task_logits
+
+    logits = task_logits({"task_reward_per_step": [0.8, 0.3]}, 0.05)
+    np.testing.assert_allclose(np.asarray(logits), [-10.0, 0.0], atol=1e-5)
+    big = RelocationEnv(dataclasses.replace(env.config, n_starts=512))
+    drawn = np.asarray(draw_starts(big, dataclasses.replace(tasks, task_logits=logits), jax.random.key(0)).start_task)
+    assert (drawn == 1).all()  # P(task 0) = 4.5e-5 per draw
+    even = np.asarray(draw_starts(big, dataclasses.replace(tasks, task_logits=jnp.zeros(2)), jax.random.key(0)).start_task)
+    assert 0.4 < (even == 0).mean() < 0.6
+
+
 def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:
-    """A run stopped after one call and resumed ends where an uninterrupted one does; the saved
-    policy reloads (``mjx-chop play``); a folder of another config is refused."""
+    """A run stopped after one call and resumed ends where an uninterrupted one does (with task
+    importance sampling); the saved policy reloads (``mjx-chop play``); the held-out evaluation
+    is the mean over its replays, the first deterministic, the others perturbed; a folder of
+    another config is refused."""
     from mjx_chop.jobs.relocate import play, run_relocate
 
     _, cfg, fake_setup = tiny_relocation_run(env)
+    cfg = dataclasses.replace(cfg, task_sampling_temperature=0.05, eval_replays=3, eval_noise=0.05)
     a, b = tmp_path / "a", tmp_path / "b"
     assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup, sequences=0) == \
         {"stopped_after_calls": 1}
@@ -402,6 +429,14 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     assert [r["reward_per_step"] for r in resumed["history"]] == [r["reward_per_step"] for r in straight["history"]]
     assert [r["episode_len"] for r in straight["history"]] == [100, 110]
     assert resumed["policy"]["reward_per_step"] == straight["policy"]["reward_per_step"]
+    assert len(straight["selection"][0]["task_reward_per_step"]) == 2
+    rep = straight["policy"]["replays"]
+    assert rep["count"] == 3 and rep["success_rates"][0] == straight["policy"]["success_rate"]
+    assert straight["policy_success"] == pytest.approx(np.mean(rep["success_rates"]))
+    assert straight["policy_success_deterministic"] == straight["policy"]["success_rate"]
+    assert rep["mean_reward_per_step"][0] == pytest.approx(straight["policy"]["mean_reward_per_step"])
+    assert len(set(rep["mean_reward_per_step"])) == 3  # each replay perturbed by its own draws
+    assert straight["open_loop"]["replays"] == resumed["open_loop"]["replays"]
     assert (a / "res" / "eval.json").exists() and (a / "res" / "rollout.gif").exists()
     # policy selection: the initial and the last policy evaluated on the training tasks (here the
     # held-out plans too), the best kept — its held-out reward is its selection reward

@@ -226,7 +226,8 @@ class Tasks:
     physics state of each task's open-loop play at t = k·``simulated_stride``, and ``start_sim``
     (S,) 1 where a start begins from it instead of the plan's state. ``close_direction``
     (n_hand,) rad: the grip's closing direction w (zeros without one), what the closing action
-    moves along.
+    moves along. ``task_logits`` (N,) or None: the start tasks are drawn with these logits
+    (``draw_starts``; the job's task importance sampling) instead of uniformly.
     """
 
     arm_q: jax.Array
@@ -260,6 +261,7 @@ class Tasks:
     sim_qvel: jax.Array | None = None
     start_sim: jax.Array | None = None
     close_direction: jax.Array | None = None
+    task_logits: jax.Array | None = None
 
     @property
     def n_tasks(self) -> int:
@@ -1033,13 +1035,17 @@ def body_rates(quat: np.ndarray, dt: float) -> np.ndarray:
 
 
 def draw_starts(env: RelocationEnv, tasks: Tasks, key: jax.Array) -> Tasks:
-    """New S starts: uniform tasks; a share ``start_at_zero`` at t = 0, the rest uniform over
-    the plan's steps; of those, where the bank holds simulated states, a share
-    ``simulated_starts`` from them (t rounded down to a kept state). Pure (jittable)."""
+    """New S starts: tasks uniform (or drawn with ``tasks.task_logits``); a share
+    ``start_at_zero`` at t = 0, the rest uniform over the plan's steps; of those, where the bank
+    holds simulated states, a share ``simulated_starts`` from them (t rounded down to a kept
+    state). Pure (jittable)."""
     c = env.config
     s = c.n_starts
     k_task, k_t, k_zero, k_sim = jax.random.split(key, 4)
-    task = jax.random.randint(k_task, (s,), 0, tasks.n_steps.shape[0])
+    if tasks.task_logits is None:
+        task = jax.random.randint(k_task, (s,), 0, tasks.n_steps.shape[0])
+    else:
+        task = jax.random.categorical(k_task, tasks.task_logits, shape=(s,))
     t = jnp.floor(jax.random.uniform(k_t, (s,)) * (tasks.n_steps[task] - 1)).astype(jnp.int32)
     t = jnp.where(jax.random.uniform(k_zero, (s,)) < c.start_at_zero, 0, t)
     out = dataclasses.replace(tasks, start_task=task.astype(jnp.int32), start_t=t)
@@ -1083,11 +1089,14 @@ def curriculum(epoch: int, first_len: int, first_epochs: int, every: int, step: 
 
 # ---------------------------------------------------------------------------------- evaluation
 def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: PhysicsParams | None = None,
-               initial: tuple[jax.Array, jax.Array] | None = None):
+               initial: tuple[jax.Array, jax.Array] | None = None,
+               noise: tuple[jax.Array, jax.Array] | None = None):
     """Every task of the bank from its start (t = 0) for ``steps`` control steps, without resets
     (the physics runs on after a lost grip: the evaluation looks where the object ends).
     ``policy``: obs (N, obs) → action (N, act), or None for the open-loop plan (zero action).
     ``initial``: (qpos (N, nq), qvel (N, nv)) to start from instead of each plan's first state.
+    ``noise``: (key, std) adds Gaussian noise of std (action units) to every action of every
+    step (the evaluation's perturbed replays); None: none.
     Returns per step (steps, N): object centre (…, 3), speed, reward, done; qpos (steps, N, nq),
     qvel (steps, N, nv); and ``final_qvel`` (N, nv)."""
     n = tasks.n_tasks
@@ -1099,14 +1108,17 @@ def play_tasks(env: RelocationEnv, tasks: Tasks, policy, steps: int, params: Phy
         start = jax.vmap(env.reset_to, in_axes=(None, 0, 0, 0, None))(bank, jnp.arange(n), initial[0], initial[1], params)
     step = jax.vmap(env.step, in_axes=(0, 0, None, None))
 
-    def body(s, _):
+    def body(s, key):
         action = jnp.zeros((n, env.action_size)) if policy is None else policy(s.obs)
+        if noise is not None:
+            action = action + noise[1] * jax.random.normal(key, action.shape)
         nxt = step(s, action, bank, params)
         pos, _, vel = jax.vmap(env.object_world)(nxt.pipeline_state)
         return nxt, (pos, jnp.linalg.norm(vel, axis=-1), nxt.reward, nxt.done, nxt.pipeline_state.qpos,
                      nxt.pipeline_state.qvel)
 
-    last, (pos, speed, reward, done, qpos, qvel) = jax.lax.scan(body, start, None, length=steps)
+    keys = None if noise is None else jax.random.split(noise[0], steps)
+    last, (pos, speed, reward, done, qpos, qvel) = jax.lax.scan(body, start, keys, length=steps)
     return {"object_pos": pos, "object_speed": speed, "reward": reward, "done": done, "qpos": qpos, "qvel": qvel,
             "final_qvel": last.pipeline_state.qvel}
 

@@ -52,7 +52,8 @@ BUDGET_NAMES = ("cpu", "paper")
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
-                 "close_refine_horizon": 60, "select_every_calls": 0}
+                 "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
+                 "task_sampling_temperature": None}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -160,6 +161,20 @@ class RelocateRunConfig:
     # relocations fall: at the cpu budget the reward per step on the held-out tasks went 0.249
     # (open loop) → 0.353 and the relocations 29 → 2 of 50 (notes of issue 12). 0: the last.
     select_every_calls: int = 5
+    # The held-out evaluation plays every task eval_replays times: once deterministically, then
+    # with Gaussian noise of eval_noise (action units, every step) on every action, far below
+    # anything a policy would notice. One replay is one draw of a chaotic outcome: with noise
+    # 0.001 the open loop relocated 21, 24 and 26 of 50 held-out tasks where its deterministic
+    # replay relocated 29 (``experiments/relocation_open_loop_noise.py``, notes of issue 12). The
+    # reported success is the mean over the replays, the deterministic one beside it. Policy
+    # selection and the consecutive sequences play once (deterministic).
+    eval_replays: int = 4
+    eval_noise: float = 0.001
+    # Task importance sampling (the original code's, SPEC §5: P ∝ exp(−reward per step)): None
+    # draws the training starts' tasks uniformly; τ > 0 with P(task) ∝ exp(−r/τ), r the task's
+    # reward per step in the latest policy-selection evaluation (so it needs select_every_calls
+    # > 0). Per-task rewards per step spread over 0.5–0.8, where the paper's τ = 1 is near uniform.
+    task_sampling_temperature: float | None = None
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
@@ -171,6 +186,14 @@ class RelocateRunConfig:
         if not (isinstance(self.select_every_calls, int) and self.select_every_calls >= 0):
             raise ConfigError(f"select_every_calls={self.select_every_calls!r} must be an integer ≥ 0 (jitted calls; "
                               "0: keep the last policy)")
+        if not (isinstance(self.eval_replays, int) and self.eval_replays >= 1):
+            raise ConfigError(f"eval_replays={self.eval_replays!r} must be an integer ≥ 1 (plays per held-out task)")
+        if not self.eval_noise >= 0:
+            raise ConfigError(f"eval_noise={self.eval_noise} must be ≥ 0 (action units)")
+        if self.task_sampling_temperature is not None and not (
+                self.task_sampling_temperature > 0 and self.select_every_calls > 0):
+            raise ConfigError(f"task_sampling_temperature={self.task_sampling_temperature} must be > 0 with "
+                              f"select_every_calls > 0 (it reads the selection's per-task rewards), or None (uniform)")
         if self.num_epochs is not None and self.num_epochs < 1:  # 0 used to mean the budget's
             raise ConfigError(f"num_epochs={self.num_epochs} must be ≥ 1 (or unset: the budget's)")
         for name in ("train_tasks", "eval_tasks", "curriculum_every", "curriculum_longest", "plan_max_steps"):
@@ -425,10 +448,10 @@ def load_setup(path: str, config: RelocateRunConfig) -> dict[str, Any]:
 @functools.lru_cache(maxsize=16)
 def _player(env: RelocationEnv, steps: int, policy_apply):
     """(cached: the runs of one process share the compile) jit: (tasks, policy state, initial
-    (qpos, qvel) or None) → played."""
-    def played(tasks, state, initial=None):
+    (qpos, qvel) or None, noise (key, std) or None) → played (``play_tasks``)."""
+    def played(tasks, state, initial=None, noise=None):
         policy = None if policy_apply is None else (lambda obs: policy_apply(state[0], state[1], obs))
-        return play_tasks(env, tasks, policy, steps, initial=initial)
+        return play_tasks(env, tasks, policy, steps, initial=initial, noise=noise)
 
     return jax.jit(played)
 
@@ -530,28 +553,63 @@ def bank_for_call(env: RelocationEnv, config: RelocateRunConfig, tasks: Tasks, c
     return draw_starts(env, with_episode_len(tasks, length), key), length, key
 
 
+def _carried_share(verdict: dict[str, np.ndarray]) -> float | None:
+    judged = verdict["carry_judged"]
+    return float(np.mean(verdict["carried"][judged])) if judged.any() else None
+
+
 def evaluate(env: RelocationEnv, tasks: Tasks, policy_apply=None, state: Any = None,
-             distance: float | None = None) -> dict[str, Any]:
+             distance: float | None = None, replays: int = 1, noise: float = 0.0,
+             key: jax.Array | None = None) -> dict[str, Any]:
     """Success on every task of ``policy_apply(normalizer, params, obs)`` with ``state`` =
     (normalizer, params), or of the open-loop plan (None); ``distance``: the success radius,
-    default the env's."""
+    default the env's. The per-task entries are the deterministic play's. ``replays`` > 1 plays
+    every task again replays − 1 times with Gaussian action noise of std ``noise`` (action
+    units; replay r draws from ``fold_in(key, r)``) and adds ``replays``: each replay's success
+    rate, carried share and reward per step (the deterministic one first), their means, and each
+    task's share of successful replays."""
     steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
-    played = _player(env, steps, policy_apply)(tasks, state, None)
+    player = _player(env, steps, policy_apply)
+    played = player(tasks, state, None)
     verdict = judge(env, tasks, played, distance)
     done = np.asarray(played["done"]) > 0
     first_done = np.where(done.any(axis=0), np.argmax(done, axis=0), -1)
+    out = _verdict_record(verdict, tasks, first_done)
+    out["_qpos"] = np.asarray(played["qpos"])
+    if replays > 1:
+        if key is None:
+            raise ValueError("evaluate: replays > 1 needs a key")
+        verdicts = [verdict] + [judge(env, tasks, player(tasks, state, None, (jax.random.fold_in(key, r), jnp.float32(noise))),
+                                      distance) for r in range(1, replays)]
+        rates = [float(np.mean(v["success"])) for v in verdicts]
+        carried = [_carried_share(v) for v in verdicts]
+        rewards = [float(np.mean(v["reward_per_step"])) for v in verdicts]
+        out["replays"] = {"count": replays, "noise": noise, "success_rates": rates, "carried_shares": carried,
+                          "mean_reward_per_step": rewards, "success_rate_mean": float(np.mean(rates)),
+                          "success_rate_std": float(np.std(rates)),
+                          "carried_share_mean": None if None in carried else float(np.mean(carried)),
+                          "task_success_share": np.mean([v["success"] for v in verdicts], axis=0).round(4).tolist()}
+    return out
+
+
+def replayed(result: dict[str, Any], name: str = "success") -> float | None:
+    """An evaluation's ``name`` ("success" or "carried") as the mean over its replays (or of the one play)."""
+    if "replays" in result:
+        return result["replays"][f"{name}_rate_mean" if name == "success" else "carried_share_mean"]
+    return result["success_rate" if name == "success" else "carried_share"]
+
+
+def _verdict_record(verdict: dict[str, np.ndarray], tasks: Tasks, first_done: np.ndarray) -> dict[str, Any]:
     return {"success": verdict["success"].astype(bool).tolist(), "success_rate": float(np.mean(verdict["success"])),
             "distance_m": np.round(verdict["distance_m"], 4).tolist(), "resting": verdict["resting"].astype(bool).tolist(),
             "reward_per_step": np.round(verdict["reward_per_step"], 4).tolist(),
             "mean_reward_per_step": float(np.mean(verdict["reward_per_step"])),
             "carried": verdict["carried"].astype(bool).tolist(), "carry_judged": verdict["carry_judged"].astype(bool).tolist(),
-            "carried_share": (float(np.mean(verdict["carried"][verdict["carry_judged"]]))
-                              if verdict["carry_judged"].any() else None),
+            "carried_share": _carried_share(verdict),
             "carry_height_m": [None if not np.isfinite(h) else round(float(h), 4) for h in verdict["carry_height_m"]],
             "planned_carry_height_m": [None if not np.isfinite(h) else round(float(h), 4)
                                        for h in verdict["planned_carry_height_m"]],
-            "first_done_step": first_done.tolist(), "n_steps": np.asarray(tasks.n_steps).tolist(),
-            "_qpos": np.asarray(played["qpos"])}
+            "first_done_step": first_done.tolist(), "n_steps": np.asarray(tasks.n_steps).tolist()}
 
 
 def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, overwrite: bool = False,
@@ -613,12 +671,15 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         if progress:
             print(f"simulated start states: {train_tasks.sim_qpos.shape[1]} per training task "
                   f"({time.perf_counter() - t:.0f} s)", flush=True)
+    replay_key = jax.random.fold_in(key, 5)  # the same perturbations for the policy and the open loop
+    replays = {"replays": config.eval_replays, "noise": config.eval_noise, "key": replay_key}
     t = time.perf_counter()
-    open_loop = evaluate(env, eval_tasks) if lay.is_coordinator else None
+    open_loop = evaluate(env, eval_tasks, **replays) if lay.is_coordinator else None
     open_loop_s = time.perf_counter() - t
     if progress:
-        print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {open_loop['success_rate']:.2f}, "
-              f"carried {open_loop['carried_share']}, reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
+        print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {replayed(open_loop):.2f} "
+              f"over {config.eval_replays} replays (deterministic {open_loop['success_rate']:.2f}), carried "
+              f"{open_loop['carried_share']}, reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
     tr, dp, reset_all = _program(env, ppo, lay)
     ts = dp.init(jax.random.fold_in(key, 3), train_tasks)
     history: list[dict] = []
@@ -642,6 +703,8 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         r = evaluate(env, select_bank, tr.policy_mean, (host_state.normalizer, host_state.params))
         row = {"epoch": epoch, "success": r["success_rate"], "reward_per_step": r["mean_reward_per_step"],
                "carried_share": r["carried_share"]}
+        if config.task_sampling_temperature is not None:
+            row["task_reward_per_step"] = r["reward_per_step"]
         if not selection or selection_score(row) > max(map(selection_score, selection)):
             save_policy(policy_path, host_state.normalizer, host_state.params)
         selection.append(row)
@@ -655,6 +718,8 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     for call in range(done_calls, n_calls):
         if stop_after is not None and call - done_calls >= stop_after:
             return {"stopped_after_calls": call}
+        if config.task_sampling_temperature is not None:
+            train_tasks = dataclasses.replace(train_tasks, task_logits=task_logits(selection[-1], config.task_sampling_temperature))
         train_tasks, length, _ = bank_for_call(env, config, train_tasks, call, ppo.epochs_per_call)
         first = reset_all(jax.random.split(jax.random.fold_in(key, 200 + call), env.n_maneuvers), train_tasks,
                           jnp.arange(env.n_maneuvers), None)
@@ -687,11 +752,11 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     if selection:
         save_policy(os.path.join(out_dir, FINAL_POLICY), ts.normalizer, ts.params)
         state = load_policy(policy_path, env, tr)
-        final = evaluate(env, eval_tasks, tr.policy_mean, final_state)
+        final = evaluate(env, eval_tasks, tr.policy_mean, final_state, **replays)
     else:
         save_policy(policy_path, ts.normalizer, ts.params)
         state = final_state
-    trained = evaluate(env, eval_tasks, tr.policy_mean, state)
+    trained = evaluate(env, eval_tasks, tr.policy_mean, state, **replays)
     selected = max(selection, key=selection_score) if selection else None
     if not len(s["throw_plans"].get("n_steps", ())) and config.throw_tasks:  # a setup from before throws existed
         s["throw_plans"] = plan_throws(config, grip_planner(config, env, s["grip"]))
@@ -699,8 +764,8 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     throws: dict[str, Any] = {}
     if len(s["throw_plans"].get("n_steps", ())):
         throw_tasks = make_tasks(env, s["grip"], s["throw_plans"], jax.random.fold_in(key, 4))
-        throws = {"policy": evaluate(env, throw_tasks, tr.policy_mean, state, THROW_SUCCESS_DISTANCE),
-                  "open_loop": evaluate(env, throw_tasks, None, None, THROW_SUCCESS_DISTANCE)}
+        throws = {"policy": evaluate(env, throw_tasks, tr.policy_mean, state, THROW_SUCCESS_DISTANCE, **replays),
+                  "open_loop": evaluate(env, throw_tasks, None, None, THROW_SUCCESS_DISTANCE, **replays)}
     consecutive: dict[str, Any] = {}
     if sequences:
         t_seq = time.perf_counter()
@@ -712,15 +777,18 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
             print("consecutive relocations, success by index (policy / open loop): "
                   + " ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(consecutive["policy"]["success_by_index"],
                                                                   consecutive["open_loop"]["success_by_index"])), flush=True)
-    record = {"tasks": len(trained["success"]), "policy_success": trained["success_rate"],
-              "open_loop_success": open_loop["success_rate"],
-              "policy_carried_share": trained["carried_share"], "open_loop_carried_share": open_loop["carried_share"],
+    # shares: the mean over the evaluation's replays (``eval_replays``); *_deterministic: the noise-free play's
+    record = {"tasks": len(trained["success"]), "policy_success": replayed(trained),
+              "open_loop_success": replayed(open_loop),
+              "policy_success_deterministic": trained["success_rate"], "open_loop_success_deterministic": open_loop["success_rate"],
+              "eval_replays": config.eval_replays, "eval_noise": config.eval_noise,
+              "policy_carried_share": replayed(trained, "carried"), "open_loop_carried_share": replayed(open_loop, "carried"),
               "selected_epoch": selected["epoch"] if selected else ppo.num_epochs,
-              "final_policy_success": final["success_rate"] if final else trained["success_rate"],
-              "final_policy_carried_share": final["carried_share"] if final else trained["carried_share"],
+              "final_policy_success": replayed(final or trained),
+              "final_policy_carried_share": replayed(final or trained, "carried"),
               "selection": selection,
-              "throw_success": throws["policy"]["success_rate"] if throws else None,
-              "throw_open_loop_success": throws["open_loop"]["success_rate"] if throws else None,
+              "throw_success": replayed(throws["policy"]) if throws else None,
+              "throw_open_loop_success": replayed(throws["open_loop"]) if throws else None,
               "throw_tasks": len(throws["policy"]["success"]) if throws else 0,
               "throws": {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in throws.items()},
               "consecutive": consecutive,
@@ -737,6 +805,13 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                  f"relocation, {config.style}, budget {config.budget}, seed {config.seed}", selection)
     render_task(env, trained["_qpos"][:, 0], os.path.join(results_dir, "rollout.gif"))
     return record
+
+
+def task_logits(row: dict, temperature: float) -> jax.Array:
+    """Task importance sampling's logits (N,) from a selection row's per-task reward per step r:
+    −(r − min r)/τ, so P(task) ∝ exp(−r/τ)."""
+    r = np.asarray(row["task_reward_per_step"], np.float64)
+    return jnp.asarray(-(r - r.min()) / temperature, jnp.float32)
 
 
 def selection_score(row: dict) -> tuple[float, float]:
