@@ -30,7 +30,7 @@ import numpy as np
 
 from mjx_chop.control.relocation import PHASES, OBJECT_ROT_REFERENCES, REWARD_SCALES, RelocationEnv, Tasks, judge, make_tasks
 from mjx_chop.io import provenance, write_json
-from mjx_chop.jobs.relocate import POLICY, SETUP, RelocateRunConfig, _program, load_policy, load_setup
+from mjx_chop.jobs.relocate import POLICY, SETUP, RelocateRunConfig, relocation_program, load_policy, load_setup
 
 OUT = "experiments/results/relocation_object_reference.json"
 
@@ -114,7 +114,7 @@ def main() -> None:
         policy_path = os.path.join(run_dir, POLICY)
         if os.path.exists(policy_path) and reference == config.env.object_rot_reference:
             # the run's policy in its own env (its observations depend on the reference)
-            tr = _program(env, config.ppo())[0]
+            tr = relocation_program(env, config.ppo())[0]
             state = load_policy(policy_path, env, tr)
             by_policy = play(env, tasks, steps, lambda obs: tr.policy_mean(state[0], state[1], obs))
             v = judge(env, tasks, by_policy)

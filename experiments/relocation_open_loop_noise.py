@@ -26,7 +26,7 @@ import numpy as np
 
 from mjx_chop.control.relocation import judge, make_tasks
 from mjx_chop.io import provenance, write_json
-from mjx_chop.jobs.relocate import POLICY, SETUP, RelocateRunConfig, _program, load_policy, load_setup
+from mjx_chop.jobs.relocate import POLICY, SETUP, RelocateRunConfig, relocation_program, load_policy, load_setup
 
 OUT = "experiments/results/relocation_open_loop_noise.json"
 NOISE = (0.0, 0.001, 0.01)  # action units (std per step and action)
@@ -46,7 +46,7 @@ def main() -> None:
     steps = int(np.max(np.asarray(tasks.n_steps))) + env.config.settle_steps
     bank = dataclasses.replace(tasks, start_task=jnp.arange(n, dtype=jnp.int32), start_t=jnp.zeros(n, jnp.int32),
                                episode_len=jnp.asarray(10 ** 6, jnp.int32))
-    tr = _program(env, config.ppo())[0]
+    tr = relocation_program(env, config.ppo())[0]
     normalizer, params = load_policy(os.path.join(run_dir, POLICY), env, tr)
 
     @jax.jit

@@ -528,7 +528,7 @@ def evaluate_sequences(config: RelocateRunConfig, env: RelocationEnv, grip: Relo
 
 
 @functools.lru_cache(maxsize=4)
-def _program(env: RelocationEnv, ppo: PPOConfig, lay: distributed.Layout | None = None):
+def relocation_program(env: RelocationEnv, ppo: PPOConfig, lay: distributed.Layout | None = None):
     """(cached per env, PPO config and layout) the trainer, its data-parallel init and epochs on
     ``lay`` (default: this process's layout; one process: the plain jitted trainer) and the
     jitted batched reset."""
@@ -680,7 +680,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         print(f"open-loop plan on {len(open_loop['success'])} held-out tasks: success {replayed(open_loop):.2f} "
               f"over {config.eval_replays} replays (deterministic {open_loop['success_rate']:.2f}), carried "
               f"{open_loop['carried_share']}, reward/step {open_loop['mean_reward_per_step']:.4f} ({time.perf_counter() - t:.0f} s)", flush=True)
-    tr, dp, reset_all = _program(env, ppo, lay)
+    tr, dp, reset_all = relocation_program(env, ppo, lay)
     ts = dp.init(jax.random.fold_in(key, 3), train_tasks)
     history: list[dict] = []
     selection: list[dict] = []  # the policy-selection evaluations on the training tasks
@@ -867,7 +867,7 @@ def play(run_dir: str, out: str | None = None, task: int = 0) -> dict[str, Any]:
     tasks = make_tasks(env, s["grip"], s["eval_plans"], jax.random.fold_in(jax.random.key(config.seed), 2))
     if not 0 <= task < tasks.n_tasks:
         raise ConfigError(f"task={task} is out of range; allowed: 0 … {tasks.n_tasks - 1}")
-    tr = _program(env, config.ppo())[0]
+    tr = relocation_program(env, config.ppo())[0]
     normalizer, params = load_policy(policy_path, env, tr)
     result = evaluate(env, tasks, _apply_policy(tr), (normalizer, params.policy))
     path = render_task(env, result["_qpos"][:, task], out or os.path.join(run_dir, f"play_task{task}.gif"))
