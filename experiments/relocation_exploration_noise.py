@@ -54,8 +54,9 @@ def main() -> None:
         for seed in (SEEDS if sigma > 0 else (0,)):
             played = play(jax.random.key(seed), jnp.float32(sigma))
             v = judge(env, tasks, played)
-            done = np.asarray(played["done"]) > 0  # (steps, N)
-            ended = np.array([done[:n - 1, i].any() for i, n in enumerate(n_steps)])
+            done = np.asarray(played["done"]) > 0  # (steps, N); step j holds t = j + 1
+            # the plan's last step t = n − 1 (index n − 2) ends every episode: earlier is a loss
+            ended = np.array([done[:n - 2, i].any() for i, n in enumerate(n_steps)])
             row = {"sigma": sigma, "seed": seed, "relocated": int(v["success"].sum()),
                    "carried": int((v["carried"] & v["carry_judged"]).sum()), "carry_judged": int(v["carry_judged"].sum()),
                    "ended_early_share": float(ended.mean()), "reward_per_step": float(np.mean(v["reward_per_step"]))}
