@@ -174,6 +174,9 @@ class RelocateRunConfig:
     # draws the training starts' tasks uniformly; τ > 0 with P(task) ∝ exp(−r/τ), r the task's
     # reward per step in the latest policy-selection evaluation (so it needs select_every_calls
     # > 0). Per-task rewards per step spread over 0.5–0.8, where the paper's τ = 1 is near uniform.
+    # Measured with τ = 0.1 (the shipped run's setup, cpu budget, seed 0): the policy's
+    # relocations on the training tasks at epochs 40 / 80 / 120 were 0.16 / 0.20 / 0.22 against
+    # 0.30 / 0.47 / 0.33 drawing uniformly (notes of issue 12): off by default.
     task_sampling_temperature: float | None = None
 
     def validate(self) -> None:
