@@ -330,7 +330,7 @@ def test_refusals(env) -> None:
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
               "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls",
-              "eval_replays", "eval_noise", "task_sampling_temperature"):
+              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
@@ -343,6 +343,10 @@ def test_refusals(env) -> None:
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
+    assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
+    assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)
+    with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
+        RelocateRunConfig(sigma_start=0).validate()
     with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
         RelocationConfig(hand_ctrl_margin=-0.1).validate()
     with pytest.raises(ConfigError, match="object_rot_reference='tips' is not allowed; allowed: plan, grasp"):

@@ -53,7 +53,7 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
-                 "task_sampling_temperature": None}
+                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -178,6 +178,16 @@ class RelocateRunConfig:
     # relocations on the training tasks at epochs 40 / 80 / 120 were 0.16 / 0.20 / 0.22 against
     # 0.30 / 0.47 / 0.33 drawing uniformly (notes of issue 12): off by default.
     task_sampling_temperature: float | None = None
+    # The cpu budget's exploration: σ (action units) falls linearly from sigma_start to sigma_end
+    # over the run (the paper budget keeps the paper's 0.1 → 0.01). Played with noise of σ, the
+    # open-loop plan relocated 29 (σ 0), 21 (0.02), 21 (0.05), 18.5 (0.1) and 4.5 (0.2) of 50
+    # held-out tasks and lost a stick or the object before the plan's end in 20 / 28 / 27 / 36 /
+    # 82 % (``experiments/results/relocation_exploration_noise.json``): at 0.2 nearly every
+    # carry PPO samples is one the noise already dropped. On one setup (cpu budget, seed 0, the
+    # evaluation's 4 replays): σ 0.2 → 0.05 kept a policy relocating 0.45 of 50 held-out tasks
+    # (the last 0.28, the open loop 0.52); 0.05 → 0.02: 0.64 (the last 0.64; notes of issue 12).
+    sigma_start: float = 0.05
+    sigma_end: float = 0.02
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
@@ -189,6 +199,8 @@ class RelocateRunConfig:
         if not (isinstance(self.select_every_calls, int) and self.select_every_calls >= 0):
             raise ConfigError(f"select_every_calls={self.select_every_calls!r} must be an integer ≥ 0 (jitted calls; "
                               "0: keep the last policy)")
+        if not (self.sigma_start > 0 and self.sigma_end > 0):
+            raise ConfigError(f"sigma_start={self.sigma_start} and sigma_end={self.sigma_end} must be > 0 (action units)")
         if not (isinstance(self.eval_replays, int) and self.eval_replays >= 1):
             raise ConfigError(f"eval_replays={self.eval_replays!r} must be an integer ≥ 1 (plays per held-out task)")
         if not self.eval_noise >= 0:
@@ -228,15 +240,15 @@ class RelocateRunConfig:
 
     def ppo(self) -> PPOConfig:
         """The named budget without the imitation warm start (the policy is residual on the
-        planned targets: zero action already is the open-loop plan), σ 0.2 → 0.05 (action units of
-        0.05 rad, before the 0.1 filter). σ 0.5 → 0.1 relocated as often (4 of 50, open loop 7) with
-        less reward per step (0.300 vs 0.313; notes of issue 12). ``EARLIER_CPU_PASSES`` passes
-        per epoch."""
+        planned targets: zero action already is the open-loop plan); at the cpu budget σ
+        ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter) and
+        ``EARLIER_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
-            changes |= {"num_epochs": epochs, "sigma_start": 0.2, "sigma_end": 0.05, "updates_per_epoch": EARLIER_CPU_PASSES,
+            changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
+                        "updates_per_epoch": EARLIER_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
             changes["num_epochs"] = self.num_epochs
