@@ -104,7 +104,14 @@ def test_relocation_result_matches_todays_config() -> None:
     result = _load("relocate/standard/eval.json")
     assert {"tasks", "policy_success", "open_loop_success", "throw_success", "consecutive"} <= set(result)
     assert result["tasks"] >= 50 and len(result["policy"]["success"]) == result["tasks"]
-    assert result["policy_success"] == pytest.approx(sum(result["policy"]["success"]) / result["tasks"])
+    # the headline shares are the means over the evaluation's replays, the first of them the
+    # deterministic play whose per-task verdicts are listed
+    for who in ("policy", "open_loop"):
+        rates = result[who]["replays"]["success_rates"]
+        assert len(rates) == result["eval_replays"] == RelocateRunConfig().eval_replays
+        assert result[f"{who}_success"] == pytest.approx(sum(rates) / len(rates))
+        assert rates[0] == result[f"{who}_success_deterministic"] == pytest.approx(
+            sum(result[who]["success"]) / result["tasks"])
     recorded = RelocateRunConfig.from_dict(result["provenance"]["config"]).to_dict()
     assert _plain(recorded) == _plain(RelocateRunConfig().to_dict())
     # the PPO settings as trained (a budget default is code, not a field: from_dict re-derives them)
