@@ -186,8 +186,8 @@ class RelocateRunConfig:
     # carry PPO samples is one the noise already dropped. On one setup (cpu budget, seed 0, the
     # evaluation's 4 replays): σ 0.2 → 0.05 kept a policy relocating 0.45 of 50 held-out tasks
     # (the last 0.28, the open loop 0.52); 0.05 → 0.02: 0.64 (the last 0.64; notes of issue 12).
-    sigma_start: float = 0.05
-    sigma_end: float = 0.02
+    sigma_start: float = 0.03
+    sigma_end: float = 0.01
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
