@@ -344,8 +344,8 @@ def test_refusals(env) -> None:
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
-    assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.03, 0.1)
-    with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.01 must be > 0"):
+    assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)
+    with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
         RelocateRunConfig(sigma_start=0).validate()
     with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
         RelocationConfig(hand_ctrl_margin=-0.1).validate()

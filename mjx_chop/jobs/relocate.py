@@ -185,9 +185,11 @@ class RelocateRunConfig:
     # 82 % (``experiments/results/relocation_exploration_noise.json``): at 0.2 nearly every
     # carry PPO samples is one the noise already dropped. On one setup (cpu budget, seed 0, the
     # evaluation's 4 replays): σ 0.2 → 0.05 kept a policy relocating 0.45 of 50 held-out tasks
-    # (the last 0.28, the open loop 0.52); 0.05 → 0.02: 0.64 (the last 0.64; notes of issue 12).
-    sigma_start: float = 0.03
-    sigma_end: float = 0.01
+    # (the last 0.28, the open loop 0.52); 0.05 → 0.02: 0.64 (the last 0.64). 0.03 → 0.01 explores
+    # too little: on the 64 training tasks 0.08 / 0.11 / 0.12 at epochs 40 / 80 / 120 against
+    # 0.125 / 0.31 / 0.41 with 0.05 → 0.02 (stopped there; notes of issue 12).
+    sigma_start: float = 0.05
+    sigma_end: float = 0.02
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
