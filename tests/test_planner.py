@@ -494,3 +494,27 @@ def test_without_the_pregrasp_the_approach_ends_at_the_grasp(planner, start) -> 
     # network-scored candidates differently (2e-7 m seen), far below the pre-grasp's offset
     assert int(sel[True].chosen) == int(sel[False].chosen)
     np.testing.assert_allclose(sel[True].grasp_pos, sel[False].grasp_pos, atol=1e-6)
+
+
+def test_retreat_lifts_the_opened_sticks_after_the_release(planner, start) -> None:
+    """With ``retreat_height`` the plan is the same up to the end of the release, then lasts
+    ``retreat_s`` longer while the lower stick rises straight up by that height (arm IK along)."""
+    import dataclasses
+
+    height = 0.02
+    up = Planner(planner.geom, planner.frame, *planner.params, dataclasses.replace(planner.config, retreat_height=height))
+    query = _query(planner, start)
+    base, lifted = planner.plan(query), up.plan(query)
+    assert STATUS[int(base.status)] == STATUS[int(lifted.status)] == "ok"
+    a, b = base.trajectory, lifted.trajectory
+    n = int(a.n_steps)
+    assert int(b.n_steps) == n + round(up.config.retreat_s / up.config.dt)
+    np.testing.assert_allclose(np.asarray(b.stick_pos[:n]), np.asarray(a.stick_pos[:n]), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(b.phi[:n]), np.asarray(a.phi[:n]), atol=1e-6)
+    end = int(b.n_steps) - 1
+    rise = np.asarray(b.stick_pos[end, 0]) - np.asarray(a.stick_pos[n - 1, 0])
+    np.testing.assert_allclose(rise, [0.0, 0.0, height], atol=1e-5)
+    assert np.all(np.diff(np.asarray(b.stick_pos[n - 1:end + 1, 0, 2])) >= -1e-7)  # only upwards
+    np.testing.assert_allclose(np.asarray(b.stick_quat[end]), np.asarray(a.stick_quat[n - 1]), atol=1e-6)
+    assert bool(np.all(np.asarray(b.arm_reachable[:end + 1])))
+    np.testing.assert_allclose(np.asarray(b.object_pos[end]), np.asarray(query.target_pos), atol=1e-6)

@@ -347,6 +347,8 @@ def test_refusals(env) -> None:
     assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)
     with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
         RelocateRunConfig(sigma_start=0).validate()
+    with pytest.raises(ConfigError, match=r"sequence_retreat=-0.01 must be in \[0, 0.1\] m"):
+        RelocateRunConfig(sequence_retreat=-0.01).validate()
     with pytest.raises(ConfigError, match="hand_ctrl_margin=-0.1"):
         RelocationConfig(hand_ctrl_margin=-0.1).validate()
     with pytest.raises(ConfigError, match="object_rot_reference='tips' is not allowed; allowed: plan, grasp"):

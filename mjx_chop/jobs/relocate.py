@@ -190,6 +190,16 @@ class RelocateRunConfig:
     # 0.125 / 0.31 / 0.41 with 0.05 → 0.02 (stopped there; notes of issue 12).
     sigma_start: float = 0.05
     sigma_end: float = 0.02
+    # m: in the consecutive relocations the sticks rise this much after each release
+    # (``PlannerConfig.retreat_height``), so the next approach does not start around the object
+    # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
+    # "path collides" (the approach began inside the object it keeps clear of) and 0.30 / 0.15 of
+    # the sequences are still planning at the 2nd / 3rd relocation; with 0.02: none collide,
+    # 0.70 / 0.60. But no relocation after the first succeeds either way (the lower stick has
+    # turned ≈ 8° in the hand by then, and the plans assume the settled grip), and the policy's
+    # first relocations fell from 0.65 to 0.50 of the sequences (it never trained on a retreat).
+    # So 0 until the plans follow the sticks as they sit (notes of issue 12).
+    sequence_retreat: float = 0.0
 
     def validate(self) -> None:
         if self.budget not in BUDGET_NAMES:
@@ -201,6 +211,8 @@ class RelocateRunConfig:
         if not (isinstance(self.select_every_calls, int) and self.select_every_calls >= 0):
             raise ConfigError(f"select_every_calls={self.select_every_calls!r} must be an integer ≥ 0 (jitted calls; "
                               "0: keep the last policy)")
+        if not 0.0 <= self.sequence_retreat <= 0.1:
+            raise ConfigError(f"sequence_retreat={self.sequence_retreat} must be in [0, 0.1] m")
         if not (self.sigma_start > 0 and self.sigma_end > 0):
             raise ConfigError(f"sigma_start={self.sigma_start} and sigma_end={self.sigma_end} must be > 0 (action units)")
         if not (isinstance(self.eval_replays, int) and self.eval_replays >= 1):
@@ -277,9 +289,9 @@ class RelocateRunConfig:
             d["grip_x"] = tuple(d["grip_x"])
         return cls(env=RelocationConfig(**env), **d)
 
-    def planner_config(self) -> PlannerConfig:
+    def planner_config(self, retreat_height: float = 0.0) -> PlannerConfig:
         return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps,
-                             carry_height=self.carry_height, open_s=self.open_s)
+                             carry_height=self.carry_height, open_s=self.open_s, retreat_height=retreat_height)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -287,11 +299,14 @@ class RelocateRunConfig:
         return d
 
 
-def grip_planner(config: RelocateRunConfig, env: RelocationEnv, grip: RelocationGrip) -> Planner:
-    """The shipped planner with the grip frame and chopsticks geometry of the settled grip."""
+def grip_planner(config: RelocateRunConfig, env: RelocationEnv, grip: RelocationGrip,
+                 retreat_height: float = 0.0) -> Planner:
+    """The shipped planner with the grip frame and chopsticks geometry of the settled grip;
+    ``retreat_height`` (m): the sticks rise that much after each release (``PlannerConfig``)."""
     geom, frame = grasp_setup_from_poses(grip.stick_pos_palm, grip.stick_quat_palm, env.config.scene.stick_half_length,
                                          env.config.scene.stick_radius)
-    return Planner.from_shipped(config.planner_config(), morphology=env.config.scene.morphology, grip=(geom, frame))
+    return Planner.from_shipped(config.planner_config(retreat_height), morphology=env.config.scene.morphology,
+                                grip=(geom, frame))
 
 
 def plan_throws(config: RelocateRunConfig, planner: Planner) -> dict[str, np.ndarray]:
@@ -786,7 +801,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     consecutive: dict[str, Any] = {}
     if sequences:
         t_seq = time.perf_counter()
-        planner = grip_planner(config, env, s["grip"])
+        planner = grip_planner(config, env, s["grip"], config.sequence_retreat)
         consecutive = {"policy": evaluate_sequences(config, env, s["grip"], planner, sequences, tr.policy_mean, state),
                        "open_loop": evaluate_sequences(config, env, s["grip"], planner, sequences)}
         consecutive["wall_s"] = time.perf_counter() - t_seq

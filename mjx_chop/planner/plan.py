@@ -76,6 +76,13 @@ class PlannerConfig:
     # and no pre-grasp; 2 of 50 (open loop 2) with it (notes of issue 12).
     pregrasp: bool = True
     release_s: float = 0.3
+    # m the sticks rise after the release has opened them, over retreat_s more seconds (0: they
+    # stay where they let go, as the paper). A sequence's next approach starts from there: with
+    # the tips still around the object just placed, the approach (which keeps clear of that
+    # object) began inside it — 11 of 19 second plans "path collides"; 2 cm up: none (notes of
+    # issue 12).
+    retreat_height: float = 0.0
+    retreat_s: float = 0.3
     open_extra: float = 0.08  # rad of opening beyond the object's width while approaching/releasing
     # s: the approach keeps the sticks' opening until late and opens them over open_s, done
     # open_hold_s before it ends (an approach too short for both opens by the middle of it);
@@ -518,7 +525,7 @@ class Planner:
         raw = jnp.stack([
             approach_s, jnp.asarray(cfg.close_s),
             jnp.maximum(lengths[1] / cfg.speed, cfg.min_phase_s), swing_s,
-            jnp.asarray(cfg.release_s) + (flight if throw else 0.0),
+            jnp.asarray(cfg.release_s + (cfg.retreat_s if cfg.retreat_height > 0 else 0.0)) + (flight if throw else 0.0),
         ])
         # Whole control steps per phase, so every phase boundary (the release above all) is a sample.
         phase_steps = jnp.ceil(raw / cfg.dt - 1e-3).astype(jnp.int32)
@@ -553,8 +560,9 @@ class Planner:
         by_phase = lambda a, b, c, d, e: jnp.select(  # noqa: E731
             [phase[:, None] == 0, phase[:, None] == 1, phase[:, None] == 2, phase[:, None] == 3], [a, b, c, d], e)
         closing = sel.pregrasp_pos + (grasp_pos - sel.pregrasp_pos) * _smooth(u)[:, None]  # with φ
-        lower_pos = by_phase(pos_app, closing, pos_rel, pos_throw,
-                        jnp.broadcast_to(release_stick, pos_app.shape))
+        rise = _smooth(jnp.clip((local - cfg.release_s) / max(cfg.retreat_s, 1e-9), 0.0, 1.0)) * cfg.retreat_height
+        retreat = release_stick + rise[:, None] * jnp.array([0.0, 0.0, 1.0])
+        lower_pos = by_phase(pos_app, closing, pos_rel, pos_throw, retreat)
         lower_quat = by_phase(q_app, q_grasp, q_rel, q_throw, q_grasp)
         phi_now = query.stick_phi
         phi = jnp.select([phase == 0, phase == 1, phase == 4],
