@@ -195,10 +195,10 @@ class RelocateRunConfig:
     # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
     # "path collides" (the approach began inside the object it keeps clear of) and 0.30 / 0.15 of
     # the sequences are still planning at the 2nd / 3rd relocation; with 0.02: none collide,
-    # 0.70 / 0.60. But no relocation after the first succeeds either way (the lower stick has
-    # turned ≈ 8° in the hand by then, and the plans assume the settled grip), and the policy's
-    # first relocations fell from 0.65 to 0.50 of the sequences (it never trained on a retreat).
-    # So 0 until the plans follow the sticks as they sit (notes of issue 12).
+    # 0.70 / 0.60. But no relocation after the first succeeds either way (why is open: the grip
+    # still sits within 5 mm / 5° of its settled place where the sticks are kept), and the
+    # policy's first relocations fell from 0.65 to 0.50 of the sequences (it never trained on a
+    # retreat), so 0 by default (notes of issue 12).
     sequence_retreat: float = 0.0
 
     def validate(self) -> None:
