@@ -330,7 +330,8 @@ def test_refusals(env) -> None:
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
               "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls",
-              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end"):
+              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end", "discount",
+              "gae_lambda"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
@@ -344,6 +345,10 @@ def test_refusals(env) -> None:
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
+    assert (legacy.ppo().discount, legacy.ppo().gae_lambda) == (0.95, 0.9)
+    assert (RelocateRunConfig().ppo().discount, RelocateRunConfig().ppo().gae_lambda) == (0.98, 0.95)
+    with pytest.raises(ConfigError, match=r"discount=1.0 must be in \(0, 1\)"):
+        RelocateRunConfig(discount=1.0).validate()
     assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)
     with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
         RelocateRunConfig(sigma_start=0).validate()

@@ -53,7 +53,8 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
-                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05}
+                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
+                 "discount": 0.95, "gae_lambda": 0.9}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -190,6 +191,12 @@ class RelocateRunConfig:
     # 0.125 / 0.31 / 0.41 with 0.05 → 0.02 (stopped there; notes of issue 12).
     sigma_start: float = 0.05
     sigma_end: float = 0.02
+    # The cpu budget's return horizon. The grip-tracking budget's γ 0.95 / λ 0.9 (chosen on the
+    # grip maneuvers, ``control.ppo.cpu_budget``) credits about 20 control steps (0.2 s), while
+    # whether a grasp holds shows over the next seconds of the carry, and losing the object ends
+    # the episode: with γ 0.95 that costs ~20 steps of reward, with 0.98 ~50.
+    discount: float = 0.98
+    gae_lambda: float = 0.95
     # m: in the consecutive relocations the sticks rise this much after each release
     # (``PlannerConfig.retreat_height``), so the next approach does not start around the object
     # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
@@ -213,6 +220,8 @@ class RelocateRunConfig:
                               "0: keep the last policy)")
         if not 0.0 <= self.sequence_retreat <= 0.1:
             raise ConfigError(f"sequence_retreat={self.sequence_retreat} must be in [0, 0.1] m")
+        if not (0 < self.discount < 1 and 0 < self.gae_lambda <= 1):
+            raise ConfigError(f"discount={self.discount} must be in (0, 1) and gae_lambda={self.gae_lambda} in (0, 1]")
         if not (self.sigma_start > 0 and self.sigma_end > 0):
             raise ConfigError(f"sigma_start={self.sigma_start} and sigma_end={self.sigma_end} must be > 0 (action units)")
         if not (isinstance(self.eval_replays, int) and self.eval_replays >= 1):
@@ -255,13 +264,15 @@ class RelocateRunConfig:
     def ppo(self) -> PPOConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan); at the cpu budget σ
-        ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter) and
+        ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter), γ and λ
+        ``discount`` and ``gae_lambda``, and
         ``EARLIER_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
+                        "discount": self.discount, "gae_lambda": self.gae_lambda,
                         "updates_per_epoch": EARLIER_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
