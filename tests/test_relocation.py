@@ -346,7 +346,7 @@ def test_refusals(env) -> None:
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
     assert (legacy.ppo().discount, legacy.ppo().gae_lambda) == (0.95, 0.9)
-    assert (RelocateRunConfig().ppo().discount, RelocateRunConfig().ppo().gae_lambda) == (0.98, 0.95)
+    assert (RelocateRunConfig(discount=0.98).ppo().discount, RelocateRunConfig().ppo().gae_lambda) == (0.98, 0.9)
     with pytest.raises(ConfigError, match=r"discount=1.0 must be in \(0, 1\)"):
         RelocateRunConfig(discount=1.0).validate()
     assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)

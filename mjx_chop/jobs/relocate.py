@@ -191,12 +191,14 @@ class RelocateRunConfig:
     # 0.125 / 0.31 / 0.41 with 0.05 → 0.02 (stopped there; notes of issue 12).
     sigma_start: float = 0.05
     sigma_end: float = 0.02
-    # The cpu budget's return horizon. The grip-tracking budget's γ 0.95 / λ 0.9 (chosen on the
-    # grip maneuvers, ``control.ppo.cpu_budget``) credits about 20 control steps (0.2 s), while
-    # whether a grasp holds shows over the next seconds of the carry, and losing the object ends
-    # the episode: with γ 0.95 that costs ~20 steps of reward, with 0.98 ~50.
-    discount: float = 0.98
-    gae_lambda: float = 0.95
+    # The cpu budget's return horizon (γ, λ of GAE): the grip-tracking budget's 0.95 / 0.9
+    # (``control.ppo.cpu_budget``) credits about 20 control steps (0.2 s) while whether a grasp
+    # holds shows over the seconds of the carry. γ 0.98 / λ 0.95 measured on the same setup (cpu
+    # budget, seed 0; stopped at epoch 168): the policy relocated 0.19 / 0.33 / 0.31 / 0.38 of the
+    # 64 training tasks at epochs 40 / 80 / 120 / 160, against 0.125 / 0.31 / 0.41 / 0.44 with
+    # 0.95 / 0.9 (notes of issue 12).
+    discount: float = 0.95
+    gae_lambda: float = 0.9
     # m: in the consecutive relocations the sticks rise this much after each release
     # (``PlannerConfig.retreat_height``), so the next approach does not start around the object
     # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
