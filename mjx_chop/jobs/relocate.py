@@ -54,7 +54,7 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
                  "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
-                 "discount": 0.95, "gae_lambda": 0.9}
+                 "discount": 0.95, "gae_lambda": 0.9, "policy_warmup_epochs": 2}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -199,6 +199,12 @@ class RelocateRunConfig:
     # 0.95 / 0.9 (notes of issue 12).
     discount: float = 0.95
     gae_lambda: float = 0.9
+    # Epochs at the cpu budget with the policy's learning rate at 0 (the value function fits the
+    # open-loop plan's returns first). With the grip budget's 2, the policy's relocations on the
+    # 64 training tasks fell from 0.39 (epoch 0, ≈ the open loop) to 0.125 at epoch 40, its
+    # reward per step 0.728 → 0.663; with 16: 0.20 and 0.701 (0.27 and 0.701 at epoch 80, against
+    # 0.31 and 0.670; notes of issue 12).
+    policy_warmup_epochs: int = 16
     # m: in the consecutive relocations the sticks rise this much after each release
     # (``PlannerConfig.retreat_height``), so the next approach does not start around the object
     # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
@@ -222,6 +228,8 @@ class RelocateRunConfig:
                               "0: keep the last policy)")
         if not 0.0 <= self.sequence_retreat <= 0.1:
             raise ConfigError(f"sequence_retreat={self.sequence_retreat} must be in [0, 0.1] m")
+        if not (isinstance(self.policy_warmup_epochs, int) and self.policy_warmup_epochs >= 0):
+            raise ConfigError(f"policy_warmup_epochs={self.policy_warmup_epochs!r} must be an integer ≥ 0 (epochs)")
         if not (0 < self.discount < 1 and 0 < self.gae_lambda <= 1):
             raise ConfigError(f"discount={self.discount} must be in (0, 1) and gae_lambda={self.gae_lambda} in (0, 1]")
         if not (self.sigma_start > 0 and self.sigma_end > 0):
@@ -267,7 +275,7 @@ class RelocateRunConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan); at the cpu budget σ
         ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter), γ and λ
-        ``discount`` and ``gae_lambda``, and
+        ``discount`` and ``gae_lambda``, ``policy_warmup_epochs`` value-only epochs, and
         ``EARLIER_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
@@ -275,6 +283,7 @@ class RelocateRunConfig:
             epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
                         "discount": self.discount, "gae_lambda": self.gae_lambda,
+                        "policy_warmup_epochs": self.policy_warmup_epochs,
                         "updates_per_epoch": EARLIER_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
