@@ -346,7 +346,7 @@ def test_refusals(env) -> None:
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
     assert (legacy.ppo().discount, legacy.ppo().gae_lambda, legacy.ppo().policy_warmup_epochs) == (0.95, 0.9, 2)
-    assert RelocateRunConfig().ppo().policy_warmup_epochs == 16
+    assert RelocateRunConfig(policy_warmup_epochs=16).ppo().policy_warmup_epochs == 16
     with pytest.raises(ConfigError, match="policy_warmup_epochs=-1 must be an integer ≥ 0"):
         RelocateRunConfig(policy_warmup_epochs=-1).validate()
     assert (RelocateRunConfig(discount=0.98).ppo().discount, RelocateRunConfig().ppo().gae_lambda) == (0.98, 0.9)

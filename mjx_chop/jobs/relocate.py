@@ -200,11 +200,14 @@ class RelocateRunConfig:
     discount: float = 0.95
     gae_lambda: float = 0.9
     # Epochs at the cpu budget with the policy's learning rate at 0 (the value function fits the
-    # open-loop plan's returns first). With the grip budget's 2, the policy's relocations on the
-    # 64 training tasks fell from 0.39 (epoch 0, ≈ the open loop) to 0.125 at epoch 40, its
-    # reward per step 0.728 → 0.663; with 16: 0.20 and 0.701 (0.27 and 0.701 at epoch 80, against
-    # 0.31 and 0.670; notes of issue 12).
-    policy_warmup_epochs: int = 16
+    # open-loop plan's returns first). With 2 the policy's relocations on the 64 training tasks
+    # fall from 0.39 (epoch 0, ≈ the open loop) to 0.125 at epoch 40 (reward per step 0.728 →
+    # 0.663). With 16 (same setup, seed 0, `make relocate`): 0.20 at epoch 40 (0.701), then 0.27 /
+    # 0.42 / 0.52 / 0.47 / 0.45 at epochs 80–240, but held out the kept policy (epoch 160)
+    # relocated 0.505 of 50 tasks and the last 0.54 (open loop 0.515), against 0.64 with 2: kept
+    # at 2 (notes of issue 12). A smaller policy step (kl_target 0.02) did not stop the fall
+    # either (0.14 at epoch 40).
+    policy_warmup_epochs: int = 2
     # m: in the consecutive relocations the sticks rise this much after each release
     # (``PlannerConfig.retreat_height``), so the next approach does not start around the object
     # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
