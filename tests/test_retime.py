@@ -86,6 +86,15 @@ def test_branch_jumps_and_long_plans_do_not_fit() -> None:
     assert fits.tolist() == [False] and out["arm_q"].shape[1] == 300
 
 
+def test_an_empty_batch_stays_empty() -> None:
+    """A batch of which nothing planned (``ok_plan_arrays`` of failed queries) re-times to an
+    empty batch instead of failing."""
+    empty = {k: v[:0] for k, v in _plan(np.full(10, 0.5), np.zeros(10, np.int32)).items()}
+    out, fits = retime(empty, DT, max_joint_speed=1.0)
+    assert fits.shape == (0,) and out["n_steps"].shape == (0,) and out["arm_q"].shape[0] == 0
+    assert set(out) == set(empty)
+
+
 def test_bad_input() -> None:
     plan = _plan(np.full(10, 0.5), np.zeros(10, np.int32))
     with pytest.raises(ConfigError, match="max_joint_speed=0.0 rad/s"):

@@ -76,6 +76,8 @@ def retime(plans: dict[str, np.ndarray], dt: float, max_joint_speed: float, max_
     if unknown_keys:
         raise ConfigError(f"retime does not know plan arrays {sorted(unknown_keys)}")
     n = len(plans["n_steps"])
+    if n == 0:  # nothing planned (e.g. no throw of a batch did): nothing to re-time
+        return {key: np.asarray(v).copy() for key, v in plans.items()}, np.zeros(0, bool)
     outs, lengths, rates, jumps = [], [], [], []
     for k in range(n):
         steps = int(plans["n_steps"][k])
