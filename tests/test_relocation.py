@@ -330,8 +330,7 @@ def test_refusals(env) -> None:
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
               "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls",
-              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end", "discount",
-              "gae_lambda", "policy_warmup_epochs"):
+              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
@@ -345,13 +344,6 @@ def test_refusals(env) -> None:
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
-    assert (legacy.ppo().discount, legacy.ppo().gae_lambda, legacy.ppo().policy_warmup_epochs) == (0.95, 0.9, 2)
-    assert RelocateRunConfig(policy_warmup_epochs=16).ppo().policy_warmup_epochs == 16
-    with pytest.raises(ConfigError, match="policy_warmup_epochs=-1 must be an integer ≥ 0"):
-        RelocateRunConfig(policy_warmup_epochs=-1).validate()
-    assert (RelocateRunConfig(discount=0.98).ppo().discount, RelocateRunConfig().ppo().gae_lambda) == (0.98, 0.9)
-    with pytest.raises(ConfigError, match=r"discount=1.0 must be in \(0, 1\)"):
-        RelocateRunConfig(discount=1.0).validate()
     assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)
     with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
         RelocateRunConfig(sigma_start=0).validate()

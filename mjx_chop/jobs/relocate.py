@@ -53,8 +53,7 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
-                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
-                 "discount": 0.95, "gae_lambda": 0.9, "policy_warmup_epochs": 2}
+                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -153,7 +152,12 @@ class RelocateRunConfig:
     curriculum_every: int = 16
     curriculum_step: int = 100
     curriculum_longest: int = 400
-    ppo_changes: tuple[tuple[str, Any], ...] = ()  # (field, value) overrides of the budget (tests, trials)
+    # (field, value) overrides of the budget (tests, trials). Tried at the cpu budget on the
+    # shipped setup (seed 0; training-task success at epoch 40, shipped 0.125 after 0.39 at epoch
+    # 0; notes of issue 12): discount 0.98 + gae_lambda 0.95 0.19, then behind (0.31 / 0.38 at
+    # 120 / 160 vs 0.41 / 0.44); kl_target 0.02 0.14; policy_warmup_epochs 16 0.20, held out
+    # 0.505 against the shipped 0.64 (open loop 0.515). None kept.
+    ppo_changes: tuple[tuple[str, Any], ...] = ()
     # Policy selection: every this many jitted calls (and before the first and after the last) the
     # policy is evaluated on the training tasks (the evaluation protocol: every task from t = 0,
     # deterministic); the policy kept (``policy.msgpack``) is the one with the most relocations
@@ -191,23 +195,6 @@ class RelocateRunConfig:
     # 0.125 / 0.31 / 0.41 with 0.05 → 0.02 (stopped there; notes of issue 12).
     sigma_start: float = 0.05
     sigma_end: float = 0.02
-    # The cpu budget's return horizon (γ, λ of GAE): the grip-tracking budget's 0.95 / 0.9
-    # (``control.ppo.cpu_budget``) credits about 20 control steps (0.2 s) while whether a grasp
-    # holds shows over the seconds of the carry. γ 0.98 / λ 0.95 measured on the same setup (cpu
-    # budget, seed 0; stopped at epoch 168): the policy relocated 0.19 / 0.33 / 0.31 / 0.38 of the
-    # 64 training tasks at epochs 40 / 80 / 120 / 160, against 0.125 / 0.31 / 0.41 / 0.44 with
-    # 0.95 / 0.9 (notes of issue 12).
-    discount: float = 0.95
-    gae_lambda: float = 0.9
-    # Epochs at the cpu budget with the policy's learning rate at 0 (the value function fits the
-    # open-loop plan's returns first). With 2 the policy's relocations on the 64 training tasks
-    # fall from 0.39 (epoch 0, ≈ the open loop) to 0.125 at epoch 40 (reward per step 0.728 →
-    # 0.663). With 16 (same setup, seed 0, `make relocate`): 0.20 at epoch 40 (0.701), then 0.27 /
-    # 0.42 / 0.52 / 0.47 / 0.45 at epochs 80–240, but held out the kept policy (epoch 160)
-    # relocated 0.505 of 50 tasks and the last 0.54 (open loop 0.515), against 0.64 with 2: kept
-    # at 2 (notes of issue 12). A smaller policy step (kl_target 0.02) did not stop the fall
-    # either (0.14 at epoch 40).
-    policy_warmup_epochs: int = 2
     # m: in the consecutive relocations the sticks rise this much after each release
     # (``PlannerConfig.retreat_height``), so the next approach does not start around the object
     # just placed. Measured on the shipped run (20 sequences): with 0, 11 of 19 second plans
@@ -231,10 +218,6 @@ class RelocateRunConfig:
                               "0: keep the last policy)")
         if not 0.0 <= self.sequence_retreat <= 0.1:
             raise ConfigError(f"sequence_retreat={self.sequence_retreat} must be in [0, 0.1] m")
-        if not (isinstance(self.policy_warmup_epochs, int) and self.policy_warmup_epochs >= 0):
-            raise ConfigError(f"policy_warmup_epochs={self.policy_warmup_epochs!r} must be an integer ≥ 0 (epochs)")
-        if not (0 < self.discount < 1 and 0 < self.gae_lambda <= 1):
-            raise ConfigError(f"discount={self.discount} must be in (0, 1) and gae_lambda={self.gae_lambda} in (0, 1]")
         if not (self.sigma_start > 0 and self.sigma_end > 0):
             raise ConfigError(f"sigma_start={self.sigma_start} and sigma_end={self.sigma_end} must be > 0 (action units)")
         if not (isinstance(self.eval_replays, int) and self.eval_replays >= 1):
@@ -277,16 +260,13 @@ class RelocateRunConfig:
     def ppo(self) -> PPOConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan); at the cpu budget σ
-        ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter), γ and λ
-        ``discount`` and ``gae_lambda``, ``policy_warmup_epochs`` value-only epochs, and
+        ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter) and
         ``EARLIER_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
-                        "discount": self.discount, "gae_lambda": self.gae_lambda,
-                        "policy_warmup_epochs": self.policy_warmup_epochs,
                         "updates_per_epoch": EARLIER_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:

@@ -48,8 +48,7 @@ from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 # object orientation throughout. Rerun them with the run's defaults and drop these. The sweep
 # scores its groups with its own deterministic play, so the run's replays are pinned to one.
 SWEEP_RUN_PINNED = {"close_refine_tasks": 0, "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1,
-                    "sigma_start": 0.2, "sigma_end": 0.05, "discount": 0.95, "gae_lambda": 0.9,
-                    "policy_warmup_epochs": 2}
+                    "sigma_start": 0.2, "sigma_end": 0.05}
 SWEEP_ENV_PINNED = {"close_action_scale": 0.0, "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
                     "reward_form": "product"}
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
