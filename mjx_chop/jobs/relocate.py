@@ -27,7 +27,7 @@ import numpy as np
 
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop import distributed
-from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, cpu_budget, data_parallel, paper_budget
+from mjx_chop.control.ppo import PPOConfig, cpu_budget, data_parallel, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
                                          check_settled_grip, refine_close_direction, search_close_direction, search_drive_direction,
                                          curriculum, draw_starts,
@@ -48,6 +48,9 @@ from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, genera
                                     sample_queries, sequence_queries, targets_away)
 
 BUDGET_NAMES = ("cpu", "paper")
+# PPO passes over each epoch's samples at the cpu budget (trial: 8, the grip task's, against the
+# 4 every relocation run so far trained with).
+RELOCATE_CPU_PASSES = 8
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
@@ -261,13 +264,13 @@ class RelocateRunConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan); at the cpu budget σ
         ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter) and
-        ``EARLIER_CPU_PASSES`` passes per epoch."""
+        ``RELOCATE_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
-                        "updates_per_epoch": EARLIER_CPU_PASSES,
+                        "updates_per_epoch": RELOCATE_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
             changes["num_epochs"] = self.num_epochs
