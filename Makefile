@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-extended models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-feasible bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep clean
+.PHONY: install demo test test-extended models render styles pose poses grip grip-all relocate plan planner-data planner-train bench bench-sim bench-ik bench-feasible bench-train bench-plan bench-robustness bench-distributed tracking-learns sweep results-status clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -94,6 +94,9 @@ bench-sim: $(STAMP)
 	$(BIN)/mjx-chop bench-sim
 
 bench: bench-sim bench-ik bench-feasible bench-train bench-robustness bench-plan
+
+results-status: $(STAMP)
+	$(BIN)/python experiments/results_status.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

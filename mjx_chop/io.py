@@ -68,15 +68,79 @@ def _code_state() -> dict[str, Any]:
             "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!experiments/results"))}
 
 
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def file_digest(path: str) -> str:
+    """The first 16 hex digits of a file's SHA-256."""
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()[:16]
+
+
+def package_digests() -> dict[str, str]:
+    """``file_digest`` of every file of the package (sources and data; no caches), by path
+    relative to the repository root ("mjx_chop/sim/env.py")."""
+    package = os.path.join(REPO_ROOT, "mjx_chop")
+    out = {}
+    for folder, dirs, files in os.walk(package):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(files):
+            if not name.endswith((".pyc", ".tmp")):
+                path = os.path.join(folder, name)
+                out[os.path.relpath(path, REPO_ROOT)] = file_digest(path)
+    return out
+
+
 # Read once, when the package is first imported: the code a process runs is the code it loaded
 # then, and a long run that asked git at its end (or after minutes of setup) recorded the commit
 # of whatever had been committed meanwhile.
 CODE_AT_IMPORT = _code_state()
+DIGESTS_AT_IMPORT = package_digests()
+
+
+def code_used() -> dict[str, str]:
+    """The package files this process ran, as they were when it imported the package: every
+    loaded ``mjx_chop`` module's source, the data files of every subpackage one of them belongs
+    to (``scene/data/…`` once ``mjx_chop.scene`` is loaded), and the ``__main__`` script when it
+    lies in the repository (an ``experiments/`` script; hashed now)."""
+    import sys
+
+    used = {}
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__file__", None) or ""
+        rel = os.path.relpath(os.path.abspath(path), REPO_ROOT) if path else ""
+        if name == "__main__" and path.endswith(".py") and not rel.startswith(".."):
+            used[rel] = file_digest(path)
+        elif (name == "mjx_chop" or name.startswith("mjx_chop.")) and rel in DIGESTS_AT_IMPORT:
+            used[rel] = DIGESTS_AT_IMPORT[rel]
+    folders = {os.path.dirname(rel) for rel in used} - {"mjx_chop", ""}
+    for rel, digest in DIGESTS_AT_IMPORT.items():
+        if not rel.endswith(".py") and any(rel.startswith(folder + os.sep) for folder in folders):
+            used[rel] = digest
+    return dict(sorted(used.items()))
+
+
+def changed_code(record: dict[str, Any]) -> list[str] | None:
+    """Of the files a result's ``provenance`` record says its code used (``code_files``), those
+    that differ today (changed or gone), sorted; None when the record has no such list (written
+    before it existed)."""
+    files = record.get("code_files")
+    if files is None:
+        return None
+    changed = []
+    for rel, digest in files.items():
+        path = os.path.join(REPO_ROOT, rel)
+        if not os.path.isfile(path) or file_digest(path) != digest:
+            changed.append(rel)
+    return sorted(changed)
 
 
 def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
     """Where a result came from: git commit (and whether the tree had uncommitted changes) of the
-    code this process imported (``CODE_AT_IMPORT``), the command, the config, package versions,
+    code this process imported (``CODE_AT_IMPORT``), the digests of the package files it ran
+    (``code_used``: what ``changed_code`` compares), the command, the config, package versions,
     the device, the CPU model and the time (UTC)."""
     import datetime
     import platform
@@ -87,6 +151,7 @@ def provenance(command: str = "", config: Any = None) -> dict[str, Any]:
 
     return {
         **CODE_AT_IMPORT,
+        "code_files": code_used(),
         "command": command or " ".join(sys.argv),
         "config": config,
         "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "jax": jax.__version__},

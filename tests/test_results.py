@@ -156,3 +156,34 @@ def test_provenance_names_the_code_imported_at_start(monkeypatch) -> None:
     record = io.provenance("x")
     assert record["commit"] == io.CODE_AT_IMPORT["commit"] and record["git_dirty"] == io.CODE_AT_IMPORT["git_dirty"]
     assert len(record["commit"]) in (0, 40)  # a full hash, or "" outside a git checkout
+
+
+def test_provenance_lists_the_package_files_the_process_ran() -> None:
+    """``code_files``: the digest of every loaded package module and of its subpackage's data,
+    nothing the process did not load (a fresh interpreter, so other tests' imports do not count)."""
+    import subprocess
+    import sys
+
+    from mjx_chop import io
+
+    script = ("import json, mjx_chop.scene.builder; from mjx_chop import io; "
+              "print(json.dumps(io.provenance('x')['code_files']))")
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
+    files = json.loads(out.stdout.strip().splitlines()[-1])
+    for rel in ("mjx_chop/io.py", "mjx_chop/scene/builder.py", "mjx_chop/scene/data/grip_standard.json"):
+        assert files[rel] == io.file_digest(os.path.join(ROOT, rel)), rel
+    assert not any(rel.startswith(("mjx_chop/planner/", "mjx_chop/control/", "mjx_chop/jobs/")) for rel in files)
+
+
+def test_changed_code_names_the_files_that_differ_from_the_record(tmp_path, monkeypatch) -> None:
+    from mjx_chop import io
+
+    monkeypatch.setattr(io, "REPO_ROOT", str(tmp_path))
+    for name, text in (("a.py", "x = 1\n"), ("b.py", "y = 2\n"), ("c.json", "{}")):
+        (tmp_path / name).write_text(text)
+    record = {"code_files": {n: io.file_digest(str(tmp_path / n)) for n in ("a.py", "b.py", "c.json")}}
+    assert io.changed_code(record) == []
+    (tmp_path / "b.py").write_text("y = 3\n")
+    (tmp_path / "c.json").unlink()
+    assert io.changed_code(record) == ["b.py", "c.json"]
+    assert io.changed_code({"commit": "0" * 40}) is None  # a record older than the list
