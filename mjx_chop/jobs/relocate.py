@@ -27,7 +27,7 @@ import numpy as np
 
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop import distributed
-from mjx_chop.control.ppo import PPOConfig, cpu_budget, data_parallel, paper_budget
+from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, cpu_budget, data_parallel, paper_budget
 from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
                                          check_settled_grip, refine_close_direction, search_close_direction, search_drive_direction,
                                          curriculum, draw_starts,
@@ -48,9 +48,6 @@ from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, genera
                                     sample_queries, sequence_queries, targets_away)
 
 BUDGET_NAMES = ("cpu", "paper")
-# PPO passes over each epoch's samples at the cpu budget (trial: 8, the grip task's, against the
-# 4 every relocation run so far trained with).
-RELOCATE_CPU_PASSES = 8
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
@@ -159,7 +156,9 @@ class RelocateRunConfig:
     # shipped setup (seed 0; training-task success at epoch 40, shipped 0.125 after 0.39 at epoch
     # 0; notes of issue 12): discount 0.98 + gae_lambda 0.95 0.19, then behind (0.31 / 0.38 at
     # 120 / 160 vs 0.41 / 0.44); kl_target 0.02 0.14; policy_warmup_epochs 16 0.20, held out
-    # 0.505 against the shipped 0.64 (open loop 0.515). None kept.
+    # 0.505 against the shipped 0.64 (open loop 0.515); updates_per_epoch 8 (the grip task's passes)
+    # 0.12 / 0.17 / 0.22 at epochs 40 / 80 / 120 against 0.125 / 0.31 / 0.41, at 1,240–1,280
+    # samples/s against 1,600 (stopped there). None kept.
     ppo_changes: tuple[tuple[str, Any], ...] = ()
     # Policy selection: every this many jitted calls (and before the first and after the last) the
     # policy is evaluated on the training tasks (the evaluation protocol: every task from t = 0,
@@ -264,13 +263,13 @@ class RelocateRunConfig:
         """The named budget without the imitation warm start (the policy is residual on the
         planned targets: zero action already is the open-loop plan); at the cpu budget σ
         ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter) and
-        ``RELOCATE_CPU_PASSES`` passes per epoch."""
+        ``EARLIER_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
         changes: dict[str, Any] = {"imitation_steps": 0}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
-                        "updates_per_epoch": RELOCATE_CPU_PASSES,
+                        "updates_per_epoch": EARLIER_CPU_PASSES,
                         "sigma_decay_steps": 256 * 32 * epochs, "epochs_per_call": 8}
         elif self.num_epochs:
             changes["num_epochs"] = self.num_epochs
