@@ -418,6 +418,33 @@ def test_task_importance_sampling_draws_the_low_reward_tasks(env, tasks) -> None
     assert 0.4 < (even == 0).mean() < 0.6
 
 
+def test_mean_gain_scales_the_residual_before_its_soft_bound_and_nothing_else() -> None:
+    """``with_mean_gain``: the policy mean becomes m·(g·x)/(1+|g·x|) for the unscaled pre-squash
+    x; σ and the value net are untouched; gain 1 is the same parameters."""
+    from brax.training.agents.ppo import losses as ppo_losses
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    from mjx_chop.jobs.relocate import with_mean_gain
+
+    m = 7.0
+    net = ppo_networks.make_ppo_networks(5, 3, policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,),
+                                         distribution_type="normal", noise_std_type="scalar", init_noise_std=0.05,
+                                         mean_clip_scale=m)
+    k1, k2, k3 = jax.random.split(jax.random.key(0), 3)
+    params = ppo_losses.PPONetworkParams(policy=net.policy_network.init(k1), value=net.value_network.init(k2))
+    obs = 3.0 * jax.random.normal(k3, (64, 5))
+    mean, std = net.policy_network.apply(None, params.policy, obs)
+    x = mean / (m - jnp.abs(mean))  # invert μ = m·x/(1+|x|)
+    assert float(jnp.max(jnp.abs(x))) > 0.1  # not only the linear range
+    for g in (0.5, 1.5):
+        scaled = with_mean_gain(params, g)
+        mean_g, std_g = net.policy_network.apply(None, scaled.policy, obs)
+        np.testing.assert_allclose(np.asarray(mean_g), np.asarray(m * g * x / (1 + jnp.abs(g * x))), rtol=1e-4, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(std_g), np.asarray(std))
+        assert jax.tree.all(jax.tree.map(lambda a, b: bool((a == b).all()), scaled.value, params.value))
+    assert with_mean_gain(params, 1.0) is params
+
+
 def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:
     """A run stopped after one call and resumed ends where an uninterrupted one does (with task
     importance sampling); the saved policy reloads (``mjx-chop play``); the held-out evaluation
@@ -448,7 +475,12 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     # held-out plans too), the best kept — its held-out reward is its selection reward
     assert [q["epoch"] for q in straight["selection"]] == [0, 2] and resumed["selection"] == straight["selection"]
     best = max(straight["selection"], key=lambda q: (q["success"], q["reward_per_step"]))
-    assert straight["selected_epoch"] == best["epoch"]
+    assert straight["selected_epoch"] == best["epoch"] and straight["selected_gain"] == best["gain"]
+    for q in straight["selection"]:  # each selection played the policy at every gain, kept the best
+        assert [g["gain"] for g in q["by_gain"]] == list(cfg.selection_gains) == [1.0, 0.5]
+        top = max(q["by_gain"], key=lambda g: (g["success"], g["reward_per_step"]))
+        assert (q["gain"], q["reward_per_step"]) == (top["gain"], top["reward_per_step"])
+    assert len({g["reward_per_step"] for g in straight["selection"][-1]["by_gain"]}) == 2  # the gain changed the play
     assert straight["policy"]["mean_reward_per_step"] == pytest.approx(best["reward_per_step"], rel=1e-6)
     assert (b / "final_policy.msgpack").exists() and (b / "policy.msgpack").exists()
     played = play(str(b), str(tmp_path / "play.gif"), 1)

@@ -53,7 +53,8 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
-                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05}
+                 "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
+                 "selection_gains": (1.0,)}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -168,6 +169,13 @@ class RelocateRunConfig:
     # relocations fall: at the cpu budget the reward per step on the held-out tasks went 0.249
     # (open loop) → 0.353 and the relocations 29 → 2 of 50 (notes of issue 12). 0: the last.
     select_every_calls: int = 5
+    # Policy selection plays the policy at each of these gains on its mean layer (``with_mean_gain``:
+    # the residual's pre-squash output × gain) and keeps the best (policy, gain) pair — the kept
+    # policy file holds the scaled layer. Measured on the shipped run's setup (seed 0, training
+    # tasks, scratch screen; notes of issue 12): at epoch 40 the policy relocates 0.125, its
+    # noisy play (σ 0.046) 0.09 / 0.14, the same policy at gain 0.5 **0.48** (the open loop 0.39):
+    # PPO's early step points the right way and goes too far. (1.0,): the policy as trained.
+    selection_gains: tuple[float, ...] = (1.0, 0.5)
     # The held-out evaluation plays every task eval_replays times: once deterministically, then
     # with Gaussian noise of eval_noise (action units, every step) on every action, far below
     # anything a policy would notice. One replay is one draw of a chaotic outcome: with noise
@@ -215,6 +223,8 @@ class RelocateRunConfig:
         self.env.validate()
         if self.throw_tasks < 0:
             raise ConfigError(f"throw_tasks={self.throw_tasks} must be ≥ 0")
+        if not self.selection_gains or not all(isinstance(g, (int, float)) and 0 < g <= 2 for g in self.selection_gains):
+            raise ConfigError(f"selection_gains={self.selection_gains!r} must be a non-empty list of gains in (0, 2]")
         if not (isinstance(self.select_every_calls, int) and self.select_every_calls >= 0):
             raise ConfigError(f"select_every_calls={self.select_every_calls!r} must be an integer ≥ 0 (jitted calls; "
                               "0: keep the last policy)")
@@ -294,6 +304,7 @@ class RelocateRunConfig:
         d["ppo_changes"] = tuple((k, v) for k, v in d.get("ppo_changes", ()))
         if d.get("grip_x") is not None:
             d["grip_x"] = tuple(d["grip_x"])
+        d["selection_gains"] = tuple(d["selection_gains"])
         return cls(env=RelocationConfig(**env), **d)
 
     def planner_config(self, retreat_height: float = 0.0) -> PlannerConfig:
@@ -738,18 +749,27 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
                    if config.select_every_calls and lay.is_coordinator else None)
 
     def select(epoch: int, host_state) -> None:
-        """Evaluate the policy on the training tasks; keep it (``policy.msgpack``) if it is the best so far."""
-        r = evaluate(env, select_bank, tr.policy_mean, (host_state.normalizer, host_state.params))
-        row = {"epoch": epoch, "success": r["success_rate"], "reward_per_step": r["mean_reward_per_step"],
-               "carried_share": r["carried_share"]}
+        """Evaluate the policy at each of ``selection_gains`` on the training tasks; keep the best
+        (``policy.msgpack``, with its gain applied) if it is the best so far."""
+        rows = []
+        for gain in config.selection_gains:  # one compile: the gain changes parameters, not the program
+            params = with_mean_gain(host_state.params, gain)
+            r = evaluate(env, select_bank, tr.policy_mean, (host_state.normalizer, params))
+            rows.append({"epoch": epoch, "gain": gain, "success": r["success_rate"], "reward_per_step": r["mean_reward_per_step"],
+                         "carried_share": r["carried_share"], "_params": params, "_per_task": r["reward_per_step"]})
+        best = max(rows, key=selection_score)  # ties: the first gain listed
+        row = {k: v for k, v in best.items() if not k.startswith("_")}
+        if len(rows) > 1:
+            row["by_gain"] = [{k: q[k] for k in ("gain", "success", "reward_per_step", "carried_share")} for q in rows]
         if config.task_sampling_temperature is not None:
-            row["task_reward_per_step"] = r["reward_per_step"]
+            row["task_reward_per_step"] = best["_per_task"]
         if not selection or selection_score(row) > max(map(selection_score, selection)):
-            save_policy(policy_path, host_state.normalizer, host_state.params)
+            save_policy(policy_path, host_state.normalizer, best["_params"])
         selection.append(row)
         if progress:
+            gains = "" if len(rows) < 2 else " (" + ", ".join(f"gain {q['gain']:g}: {q['success']:.2f}" for q in rows) + ")"
             print(f"policy at epoch {epoch} on the {select_bank.n_tasks} training tasks: success {row['success']:.2f}, "
-                  f"reward/step {row['reward_per_step']:.4f}", flush=True)
+                  f"reward/step {row['reward_per_step']:.4f}{gains}", flush=True)
 
     if select_bank is not None and done_calls == 0:
         select(0, dp.to_host(ts))
@@ -823,6 +843,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
               "eval_replays": config.eval_replays, "eval_noise": config.eval_noise,
               "policy_carried_share": replayed(trained, "carried"), "open_loop_carried_share": replayed(open_loop, "carried"),
               "selected_epoch": selected["epoch"] if selected else ppo.num_epochs,
+              "selected_gain": selected.get("gain", 1.0) if selected else 1.0,
               "final_policy_success": replayed(final or trained),
               "final_policy_carried_share": replayed(final or trained, "carried"),
               "selection": selection,
@@ -851,6 +872,28 @@ def task_logits(row: dict, temperature: float) -> jax.Array:
     −(r − min r)/τ, so P(task) ∝ exp(−r/τ)."""
     r = np.asarray(row["task_reward_per_step"], np.float64)
     return jnp.asarray(-(r - r.min()) / temperature, jnp.float32)
+
+
+MEAN_LAYER = "Dense_0"  # the policy network's mean head (brax's policy MLP + its Dense output layer)
+
+
+def with_mean_gain(params: Any, gain: float) -> Any:
+    """``params`` (PPONetworkParams) with the policy's mean layer (kernel and bias) × ``gain``: the
+    pre-squash mean x becomes gain·x, so the residual action m·x/(1+|x|) (m = ``mean_clip``)
+    scales by ``gain`` where |x| ≪ 1; the exploration σ and the value net are unchanged."""
+    if gain == 1.0:
+        return params
+    found = []
+
+    def scale(path, leaf):
+        hit = any(getattr(k, "key", None) == MEAN_LAYER for k in path)
+        found.append(hit)
+        return leaf * jnp.asarray(gain, leaf.dtype) if hit else leaf
+
+    policy = jax.tree_util.tree_map_with_path(scale, params.policy)
+    if not any(found):
+        raise ValueError(f"the policy has no layer named {MEAN_LAYER!r} to scale")
+    return params.replace(policy=policy)
 
 
 def selection_score(row: dict) -> tuple[float, float]:
