@@ -453,7 +453,8 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     from mjx_chop.jobs.relocate import play, run_relocate
 
     _, cfg, fake_setup = tiny_relocation_run(env)
-    cfg = dataclasses.replace(cfg, task_sampling_temperature=0.05, eval_replays=3, eval_noise=0.05)
+    cfg = dataclasses.replace(cfg, task_sampling_temperature=0.05, eval_replays=3, eval_noise=0.05,
+                              selection_gains=(1.0, 0.5))
     a, b = tmp_path / "a", tmp_path / "b"
     assert run_relocate(cfg, str(a), str(a / "res"), progress=False, stop_after=1, make_setup=fake_setup, sequences=0) == \
         {"stopped_after_calls": 1}

@@ -174,8 +174,13 @@ class RelocateRunConfig:
     # policy file holds the scaled layer. Measured on the shipped run's setup (seed 0, training
     # tasks, scratch screen; notes of issue 12): at epoch 40 the policy relocates 0.125, its
     # noisy play (σ 0.046) 0.09 / 0.14, the same policy at gain 0.5 **0.48** (the open loop 0.39):
-    # PPO's early step points the right way and goes too far. (1.0,): the policy as trained.
-    selection_gains: tuple[float, ...] = (1.0, 0.5)
+    # PPO's early step points the right way and goes too far. But with (1.0, 0.5) the full run
+    # (`make relocate` at 2b108ca) kept epoch 120 at gain 0.5 (0.59 on the training tasks, the
+    # best any run has had there) and it relocated 0.545 of the 50 held-out tasks (replays 0.56 /
+    # 0.52 / 0.52 / 0.58, carried 0.62), behind the last policy at gain 1 (0.635) and the shipped
+    # 0.64; the open loop 0.515: the training tasks' best did not pick the better policy again.
+    # Default (1.0,): the policy as trained.
+    selection_gains: tuple[float, ...] = (1.0,)
     # The held-out evaluation plays every task eval_replays times: once deterministically, then
     # with Gaussian noise of eval_noise (action units, every step) on every action, far below
     # anything a policy would notice. One replay is one draw of a chaotic outcome: with noise
