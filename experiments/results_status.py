@@ -22,7 +22,9 @@ RESULTS = os.path.join(REPO_ROOT, "experiments", "results")
 
 
 def commits_touching_package_since(commit: str) -> int | None:
-    """Commits since ``commit`` that changed ``mjx_chop/`` (None: git does not know the commit)."""
+    """Commits since ``commit`` that changed ``mjx_chop/`` (None: no commit, or git does not know it)."""
+    if not commit:  # "..HEAD" would count nothing and read as "unchanged"
+        return None
     out = subprocess.run(["git", "rev-list", "--count", f"{commit}..HEAD", "--", "mjx_chop/"], cwd=REPO_ROOT,
                          capture_output=True, text=True)
     return int(out.stdout) if out.returncode == 0 and out.stdout.strip() else None
