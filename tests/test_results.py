@@ -40,6 +40,10 @@ def _recorded(config):
         if "lost_grip_distance" in out and "press" in out:  # a TrackingConfig
             for k, v in TRACKING_FIELDS_ADDED.items():
                 out.setdefault(k, v)
+        if "gae_lambda" in out and "clip" in out:  # a PPOConfig
+            from mjx_chop.control.ppo import PPO_FIELDS_ADDED
+
+            out = PPO_FIELDS_ADDED | out
         return out
     if isinstance(config, list):
         return [_recorded(v) for v in config]
@@ -74,10 +78,10 @@ def test_tracking_results_match_todays_config() -> None:
     learns = _load("tracking_learns.json")
     assert {"trained_score", "zero_action_score", "curve"} <= set(learns)
     assert _recorded(learns["provenance"]["config"]["tracking"]) == _plain(TrackingConfig().to_dict())
-    assert learns["provenance"]["config"]["ppo"] == _plain(cpu_budget().__dict__)
+    assert _recorded(learns["provenance"]["config"]["ppo"]) == _plain(cpu_budget().__dict__)
     train = _load("bench_train.json")
     assert {"trainer_samples_per_s", "num_envs", "trainer_over_best_raw"} <= set(train)
-    assert train["provenance"]["config"]["ppo"] == _plain(dataclasses.asdict(cpu_budget()))
+    assert _recorded(train["provenance"]["config"]["ppo"]) == _plain(dataclasses.asdict(cpu_budget()))
     rows = _load("grip_robustness.json")["rows"]
     assert rows and {"sigma_rad", "kept_share", "noslip_iterations"} <= set(rows[0])
 
@@ -93,7 +97,7 @@ def test_sweep_results_match_todays_config(param) -> None:
                       seeds=tuple(result["seeds"]))
     recorded = result["provenance"]["config"]
     assert _recorded(recorded["tracking"]) == _plain(cfg.tracking().to_dict())
-    assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
+    assert _recorded(recorded["ppo"]) == _plain(cfg.ppo().__dict__)
 
 
 def test_relocation_result_matches_todays_config() -> None:
@@ -115,7 +119,7 @@ def test_relocation_result_matches_todays_config() -> None:
     recorded = RelocateRunConfig.from_dict(result["provenance"]["config"]).to_dict()
     assert _plain(recorded) == _plain(RelocateRunConfig().to_dict())
     # the PPO settings as trained (a budget default is code, not a field: from_dict re-derives them)
-    assert result["provenance"]["config"]["ppo"] == _plain(dataclasses.asdict(RelocateRunConfig().ppo()))
+    assert _recorded(result["provenance"]["config"]["ppo"]) == _plain(dataclasses.asdict(RelocateRunConfig().ppo()))
 
 
 @pytest.mark.parametrize("param", ["solimp", "impratio"])
@@ -137,7 +141,7 @@ def test_relocation_sweep_result_matches_todays_config(param: str) -> None:
     # read as a run folder is read: fields added since take the values that reproduce the run
     ran = RelocateRunConfig.from_dict(recorded["sweep"]["relocate"])
     assert _plain(ran.to_dict()) == _plain(cfg.relocation().to_dict())
-    assert recorded["ppo"] == _plain(cfg.ppo().__dict__)
+    assert _recorded(recorded["ppo"]) == _plain(cfg.ppo().__dict__)
     assert _plain(ran.env.to_dict()) == _plain(cfg.relocation().env.to_dict())
     assert recorded["tracking"] == {k: v for k, v in _plain(ran.env.to_dict()).items() if k in recorded["tracking"]}
 

@@ -74,6 +74,10 @@ class PPOConfig:
     mean_clip: float | None = 7.0  # soft bound on the policy mean, m·x/(1+|x|): keeps it inside the
     # env's action clip (tracking: ±action_limit), where exploration still changes the action
     initial_mean_scale: float = 1e-4  # variance scale of the policy-mean layer's initial weights
+    # Pull of the policy mean toward zero: the loss gains mean_cost · E[Σ_j μ_j²] (μ in action
+    # units, the soft-bounded mean; E over the minibatch's samples). For a residual policy zero is
+    # the open-loop plan; mean_cost = β/(2σ²) is β × the KL to the zero-mean policy at σ.
+    mean_cost: float = 0.0
     policy_warmup_epochs: int = 0  # epochs with the policy's learning rate at 0 (value fit only)
     # KL-adaptive policy step (rsl_rl's schedule): after each minibatch the policy's step size is
     # multiplied by kl_adapt if the Gaussian KL(old ‖ new) of that minibatch was below kl_target/2
@@ -113,6 +117,8 @@ class PPOConfig:
         if not self.imitation_noise >= 0 or not self.imitation_lr > 0:
             raise ConfigError(f"imitation_noise={self.imitation_noise} must be ≥ 0 and imitation_lr="
                               f"{self.imitation_lr} > 0")
+        if not self.mean_cost >= 0:
+            raise ConfigError(f"mean_cost={self.mean_cost} must be ≥ 0 (0: no pull of the policy mean toward zero)")
         if self.kl_target is not None and not self.kl_target > 0:
             raise ConfigError(f"kl_target={self.kl_target!r} must be > 0 (or None: a fixed learning rate)")
         if not self.kl_adapt > 1 or not 0 < self.lr_scale_min <= 1 <= self.lr_scale_max:
@@ -124,6 +130,17 @@ class PPOConfig:
         ):
             if num % den:  # PPO batch arithmetic: every cut must be whole
                 raise ConfigError(f"{num_name} = {num} is not a multiple of {den_name} = {den}")
+
+
+# PPOConfig fields added after runs were recorded, with the value that reproduces such a run: a
+# recorded config without one trained exactly as with this value.
+PPO_FIELDS_ADDED = {"mean_cost": 0.0}
+
+
+def ppo_config_from_dict(d: dict[str, Any]) -> PPOConfig:
+    """The PPOConfig a JSON-read ``dataclasses.asdict`` holds (lists back to tuples; fields added
+    since it was written take ``PPO_FIELDS_ADDED``)."""
+    return PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in (PPO_FIELDS_ADDED | d).items()})
 
 
 def paper_budget(**changes: Any) -> PPOConfig:
@@ -534,8 +551,10 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         # the Gaussians share σ (scheduled, not learned): KL = Σ_j (μ_new − μ_old)² / (2σ²)
         mean_new, std = logits
         kl_gauss = jnp.sum(weight * jnp.sum((mean_new - mb["old_mean"]) ** 2 / (2.0 * std ** 2), axis=-1)) / n
-        return policy_loss + v_loss, {"policy_loss": policy_loss, "v_loss": v_loss, "kl_mean": kl,
-                                      "kl_gauss": jax.lax.stop_gradient(kl_gauss)}
+        mean_sq = jnp.sum(weight * jnp.sum(mean_new ** 2, axis=-1)) / n  # E[Σ_j μ_j²], action units²
+        return policy_loss + v_loss + c.mean_cost * mean_sq, {
+            "policy_loss": policy_loss, "v_loss": v_loss, "kl_mean": kl,
+            "kl_gauss": jax.lax.stop_gradient(kl_gauss), "mean_sq": jax.lax.stop_gradient(mean_sq)}
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
     n_samples = c.num_envs * c.unroll_length
@@ -587,7 +606,7 @@ def make_train(env: TrackingEnv, config: PPOConfig, randomize: DomainRandomizati
         info = gathered(info, 1)
         steps = ts.env_steps + c.samples_per_epoch
         metrics = {k: jnp.mean(v) for k, v in info.items()}
-        metrics |= {k: jnp.mean(loss_metrics[k]) for k in ("policy_loss", "v_loss", "kl_mean", "kl_gauss")}
+        metrics |= {k: jnp.mean(loss_metrics[k]) for k in ("policy_loss", "v_loss", "kl_mean", "kl_gauss", "mean_sq")}
         # the KL-adaptive step moves within an epoch: the mean over its minibatches
         metrics |= {"lr_policy": c.lr_policy * jnp.mean(loss_metrics["lr_scale"])}
         metrics |= {"sigma": sigma_at(ts.env_steps), "env_steps": steps,

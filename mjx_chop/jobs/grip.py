@@ -23,7 +23,7 @@ import numpy as np
 
 from mjx_chop import distributed
 from mjx_chop.io import atomic_write_bytes, atomic_write_text, provenance, save_figure, save_gif, write_json
-from mjx_chop.control.ppo import PPOConfig, budget as ppo_budget, make_train
+from mjx_chop.control.ppo import PPO_FIELDS_ADDED, PPOConfig, budget as ppo_budget, make_train, ppo_config_from_dict
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.bo import BayesOpt, BOConfig
@@ -62,7 +62,8 @@ def run_config_from_dict(d: dict[str, Any]) -> GripRunConfig:
     """The config a run folder's ``config.json`` holds; one this code would not write the same
     way (a run made by older code) is refused with the fields that differ."""
     try:
-        ppo = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["ppo"].items()})
+        d = d | {"ppo": PPO_FIELDS_ADDED | d["ppo"]}
+        ppo = ppo_config_from_dict(d["ppo"])
         config = GripRunConfig(style=d["style"], budget=d["budget"], seed=int(d["seed"]), bo=BOConfig(**d["bo"]),
                                tracking=TrackingConfig.from_dict(d["tracking"]), ppo=ppo,
                                hand_reference=d["hand_reference"], opening=OpeningSearch(**d["opening"]))

@@ -54,7 +54,7 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
                  "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
-                 "selection_gains": (1.0,)}
+                 "selection_gains": (1.0,), "policy_mean_cost": 0.0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -161,6 +161,14 @@ class RelocateRunConfig:
     # 0.12 / 0.17 / 0.22 at epochs 40 / 80 / 120 against 0.125 / 0.31 / 0.41, at 1,240–1,280
     # samples/s against 1,600 (stopped there). None kept.
     ppo_changes: tuple[tuple[str, Any], ...] = ()
+    # PPO's pull of the residual policy's mean toward zero, the open-loop plan (``PPOConfig.
+    # mean_cost``: loss + cost · E[Σ_j μ_j²], μ in action units). Without it the first PPO steps
+    # move the mean where the 100-step training episodes barely notice (reward/step 0.789 → 0.787
+    # by epoch 40) and the whole tasks do: 0.39 → 0.125 of the training tasks relocated at epoch 40
+    # (its mean × 0.5: 0.48). A reward penalty on the actions (−c·mean a², c 0.2 and 5) changed
+    # nothing (0.11 at epoch 40); the loss term with cost 1: 0.41 at epoch 40, its E[Σμ²] 0.11 →
+    # 0.048 over epochs 8–40 (scratch screens on the shipped setup; notes of issue 12).
+    policy_mean_cost: float = 1.0
     # Policy selection: every this many jitted calls (and before the first and after the last) the
     # policy is evaluated on the training tasks (the evaluation protocol: every task from t = 0,
     # deterministic); the policy kept (``policy.msgpack``) is the one with the most relocations
@@ -235,6 +243,8 @@ class RelocateRunConfig:
                               "0: keep the last policy)")
         if not 0.0 <= self.sequence_retreat <= 0.1:
             raise ConfigError(f"sequence_retreat={self.sequence_retreat} must be in [0, 0.1] m")
+        if not self.policy_mean_cost >= 0:
+            raise ConfigError(f"policy_mean_cost={self.policy_mean_cost} must be ≥ 0 (0: no pull toward the open loop)")
         if not (self.sigma_start > 0 and self.sigma_end > 0):
             raise ConfigError(f"sigma_start={self.sigma_start} and sigma_end={self.sigma_end} must be > 0 (action units)")
         if not (isinstance(self.eval_replays, int) and self.eval_replays >= 1):
@@ -280,7 +290,7 @@ class RelocateRunConfig:
         ``sigma_start`` → ``sigma_end`` (action units of 0.05 rad, before the 0.1 filter) and
         ``EARLIER_CPU_PASSES`` passes per epoch."""
         base = cpu_budget if self.budget == "cpu" else paper_budget
-        changes: dict[str, Any] = {"imitation_steps": 0}
+        changes: dict[str, Any] = {"imitation_steps": 0, "mean_cost": self.policy_mean_cost}
         if self.budget == "cpu":
             epochs = self.num_epochs or 320
             changes |= {"num_epochs": epochs, "sigma_start": self.sigma_start, "sigma_end": self.sigma_end,
@@ -793,7 +803,8 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
         wall = time.perf_counter() - t_train
         steps = int(metrics["env_steps"][-1])
         row = {"epoch": (call + 1) * ppo.epochs_per_call, "env_steps": steps, "wall_s": wall, "episode_len": length,
-               "reward_per_step": float(np.mean(metrics["reward"])), "lost_per_step": float(np.mean(metrics["lost"]))}
+               "reward_per_step": float(np.mean(metrics["reward"])), "lost_per_step": float(np.mean(metrics["lost"])),
+               "policy_mean_sq": float(np.mean(metrics["mean_sq"]))}
         history.append(row)
         host = dp.to_host(ts)  # every process takes part in the gather
         if select_bank is not None and ((call + 1) % config.select_every_calls == 0 or call + 1 == n_calls):
