@@ -161,6 +161,24 @@ def test_kl_adaptive_policy_step(env, grip) -> None:
         PPOConfig(kl_adapt=1.0).validate()
 
 
+def test_mean_cost_pulls_the_policy_mean_toward_zero(env, grip) -> None:
+    """``mean_cost`` adds cost·E[Σ_j μ_j²] to the loss: trained from the same key with a step
+    large enough to move the near-zero initial mean, the policy's mean on the batch's
+    observations stays far closer to zero with a large cost than without one."""
+    def trained_mean_sq(cost: float) -> float:
+        cfg = dataclasses.replace(TINY_PPO, lr_policy=1e-2, updates_per_epoch=3, mean_cost=cost)
+        tr = make_train(env, cfg)
+        ts0 = jax.jit(tr.init)(jax.random.key(0), grip)
+        ts, _ = jax.jit(tr.run_epochs)(ts0, grip)
+        mean = tr.policy_mean(ts.normalizer, ts.params, ts.env_state.obs)
+        return float(jnp.mean(jnp.sum(mean ** 2, axis=-1)))
+
+    free, pulled = trained_mean_sq(0.0), trained_mean_sq(100.0)
+    assert free > 1e-3 and pulled < 0.1 * free, (free, pulled)
+    with pytest.raises(ConfigError, match="mean_cost=-1"):
+        PPOConfig(mean_cost=-1.0).validate()
+
+
 def test_trainer_runs_vmapped_and_deterministic(env, grip) -> None:
     """Two candidate grips train in one vmapped program; same key ⇒ same result; σ follows its
     schedule and is not trained; no recompilation for a new grip."""

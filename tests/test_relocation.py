@@ -345,6 +345,11 @@ def test_refusals(env) -> None:
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
     assert (RelocateRunConfig().ppo().sigma_start, RelocateRunConfig(budget="paper").ppo().sigma_start) == (0.05, 0.1)
+    assert legacy.ppo().mean_cost == 0.0 and legacy.selection_gains == (1.0,)
+    for budget in ("cpu", "paper"):
+        assert RelocateRunConfig(budget=budget, policy_mean_cost=0.5).ppo().mean_cost == 0.5
+    with pytest.raises(ConfigError, match="policy_mean_cost=-1"):
+        RelocateRunConfig(policy_mean_cost=-1.0).validate()
     with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
         RelocateRunConfig(sigma_start=0).validate()
     with pytest.raises(ConfigError, match=r"sequence_retreat=-0.01 must be in \[0, 0.1\] m"):

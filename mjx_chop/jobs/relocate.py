@@ -166,9 +166,13 @@ class RelocateRunConfig:
     # move the mean where the 100-step training episodes barely notice (reward/step 0.789 → 0.787
     # by epoch 40) and the whole tasks do: 0.39 → 0.125 of the training tasks relocated at epoch 40
     # (its mean × 0.5: 0.48). A reward penalty on the actions (−c·mean a², c 0.2 and 5) changed
-    # nothing (0.11 at epoch 40); the loss term with cost 1: 0.41 at epoch 40, its E[Σμ²] 0.11 →
-    # 0.048 over epochs 8–40 (scratch screens on the shipped setup; notes of issue 12).
-    policy_mean_cost: float = 1.0
+    # nothing (0.11 at epoch 40). Cost 1 (`make relocate` at 61994bf): E[Σμ²] 0.11 → 0.023, the
+    # training reward/step higher (0.757 against 0.730 at the end), the training tasks 0.41 / 0.42
+    # / **0.50** at epochs 40 / 80 / 120 (against 0.125 / 0.31 / 0.41), then 0.31–0.41 (against
+    # 0.44–0.50); held out the kept policy (epoch 120) relocated **0.425**, the last 0.325, against
+    # the shipped 0.64 / 0.635 (open loop 0.515): tracking the plan closer relocates less (notes of
+    # issue 12). 0: off.
+    policy_mean_cost: float = 0.0
     # Policy selection: every this many jitted calls (and before the first and after the last) the
     # policy is evaluated on the training tasks (the evaluation protocol: every task from t = 0,
     # deterministic); the policy kept (``policy.msgpack``) is the one with the most relocations

@@ -47,11 +47,9 @@ from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 # no closing action, no closing refinement, finger targets within the joint ranges, the plan's
 # object orientation throughout. Rerun them with the run's defaults and drop these. The sweep
 # scores its groups with its own deterministic play, so the run's replays are pinned to one, and
-# selects no policy, so the selection's gains are the trained policy's alone. They trained without the
-# pull of the mean toward the open loop.
+# selects no policy, so the selection's gains are the trained policy's alone.
 SWEEP_RUN_PINNED = {"close_refine_tasks": 0, "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1,
-                    "sigma_start": 0.2, "sigma_end": 0.05, "selection_gains": (1.0,),
-                    "policy_mean_cost": 0.0}
+                    "sigma_start": 0.2, "sigma_end": 0.05, "selection_gains": (1.0,)}
 SWEEP_ENV_PINNED = {"close_action_scale": 0.0, "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
                     "reward_form": "product"}
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
