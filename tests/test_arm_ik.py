@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_chop.planner.arm_ik import LOWER, UPPER, elbow_position, forward, solve
+from mjx_chop.planner.arm_ik import LOWER, UPPER, forward, solve
 from mjx_chop.scene.builder import add_arm
 
 POS_TOL = 1e-4  # m (issue 5)
@@ -37,16 +37,6 @@ def test_forward_matches_mj_kinematics() -> None:
         pos, rot = fk(jnp.asarray(q, jnp.float32))
         np.testing.assert_allclose(pos, d.body("palm").xpos, atol=1e-5)
         np.testing.assert_allclose(rot, d.body("palm").xmat.reshape(3, 3), atol=1e-5)
-
-
-def test_elbow_position_is_the_forearm_origin() -> None:
-    m = _arm_model()
-    d = mujoco.MjData(m)
-    elbow = jax.jit(elbow_position)
-    for q in _random_q(10, seed=1):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        np.testing.assert_allclose(elbow(jnp.asarray(q, jnp.float32)), d.body("forearm").xpos, atol=1e-5)
 
 
 def test_round_trip_and_unreachable() -> None:

@@ -478,46 +478,6 @@ def test_ik_on_the_best_scored_candidates_picks_what_checking_all_picks(planner,
     assert chosen["some"][2] < chosen["every"][2]  # fewer candidates were checked at all
 
 
-def test_elbow_travel_cost_picks_grasps_the_elbow_reaches_with_less_travel(planner, start) -> None:
-    """With ``elbow_travel_cost`` the chosen grasp's elbow travel along its approach is never more
-    than that of the grasp the paper's ranking chooses, and less where a usable grasp needs less;
-    the travel is the elbow's path under the arm IK with continuity (against a direct sum over
-    the same IK steps); without the cost it is not computed."""
-    import dataclasses
-
-    from mjx_chop.planner.arm_ik import elbow_position
-    from mjx_chop.planner.tasks import sample_queries
-
-    q = sample_queries(jax.random.key(7), 12, start)
-    costly = Planner(planner.geom, planner.frame, planner.params[0], planner.params[1],
-                     dataclasses.replace(planner.config, elbow_travel_cost=1000.0))
-    plain = jax.jit(jax.vmap(planner.select, in_axes=(None, 0)))(planner.params, q)
-    ranked = jax.jit(jax.vmap(costly.select, in_axes=(None, 0)))(costly.params, q)
-    assert not np.any(np.asarray(plain.candidates.elbow_travel))
-    travel = np.asarray(ranked.candidates.elbow_travel)
-    both = np.asarray(jnp.any(plain.usable, -1) & jnp.any(ranked.usable, -1))
-    assert both.sum() >= 10
-    i = np.arange(len(both))
-    t_plain, t_ranked = travel[i, np.asarray(plain.chosen)], travel[i, np.asarray(ranked.chosen)]
-    assert np.all(t_ranked[both] <= t_plain[both] + 1e-6)
-    assert np.any(t_ranked[both] < t_plain[both] - 0.01)  # some query has a grasp with ≥ 1 cm less
-    # one query's travel by hand: the same IK steps, the elbow's hops summed
-    k = int(np.argmax(both))
-    one = jax.tree_util.tree_map(lambda a: a[k], q)
-    c = int(ranked.chosen[k])
-    pos, quat = ranked.candidates.pos[k, c], ranked.candidates.quat[k, c]
-    u = np.linspace(0.0, 1.0, costly.config.travel_checks)
-    from mjx_chop.rotations import quat_slerp, quat_to_mat
-    q_prev, points = one.arm_q, [elbow_position(one.arm_q)]
-    for s in u:
-        rot = quat_to_mat(quat_slerp(one.stick_quat, quat, jnp.float32(s)))
-        q_prev = costly.frame.arm_solution(one.stick_pos + s * (pos - one.stick_pos), rot, q_ref=q_prev,
-                                           n_swivel=costly.config.n_swivel).q
-        points.append(elbow_position(q_prev))
-    by_hand = float(np.sum(np.linalg.norm(np.diff(np.asarray(points), axis=0), axis=-1)))
-    np.testing.assert_allclose(travel[k, c], by_hand, atol=1e-4)
-
-
 def test_without_the_pregrasp_the_approach_ends_at_the_grasp(planner, start) -> None:
     """``pregrasp=False`` (the plans before it): the approach path ends at the grasp pose itself;
     with it, the pre-grasp sits off the grasp by about half the extra opening, never lower."""

@@ -330,8 +330,7 @@ def test_refusals(env) -> None:
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
               "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls",
-              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end",
-              "plan_elbow_travel_cost"):
+              "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
               "close_action_scale", "hand_ctrl_margin", "object_rot_reference"):
@@ -351,10 +350,6 @@ def test_refusals(env) -> None:
         assert RelocateRunConfig(budget=budget, policy_mean_cost=0.5).ppo().mean_cost == 0.5
     with pytest.raises(ConfigError, match="policy_mean_cost=-1"):
         RelocateRunConfig(policy_mean_cost=-1.0).validate()
-    assert legacy.planner_config().elbow_travel_cost == 0.0
-    assert RelocateRunConfig(plan_elbow_travel_cost=50.0).planner_config().elbow_travel_cost == 50.0
-    with pytest.raises(ConfigError, match="plan_elbow_travel_cost=-1"):
-        RelocateRunConfig(plan_elbow_travel_cost=-1.0).validate()
     with pytest.raises(ConfigError, match="sigma_start=0 and sigma_end=0.02 must be > 0"):
         RelocateRunConfig(sigma_start=0).validate()
     with pytest.raises(ConfigError, match=r"sequence_retreat=-0.01 must be in \[0, 0.1\] m"):

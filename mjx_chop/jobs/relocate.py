@@ -54,7 +54,7 @@ LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_heigh
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
                  "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
-                 "selection_gains": (1.0,), "policy_mean_cost": 0.0, "plan_elbow_travel_cost": 0.0}
+                 "selection_gains": (1.0,), "policy_mean_cost": 0.0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
                      "simulated_starts": 0.0, "simulated_stride": 5, "close_action_scale": 0.0,
                      "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
@@ -92,14 +92,6 @@ class RelocateRunConfig:
     env: RelocationConfig = RelocationConfig(arm_action_scale=0.01, simulated_starts=0.75, close_action_scale=0.25)
     plan_speed: float = 0.1  # m/s
     plan_turn_rate: float = 0.5  # rad/s
-    # ``PlannerConfig.elbow_travel_cost`` (log-score per metre of elbow travel along a grasp's
-    # approach): the planner prefers grasps the arm reaches without its swivel taking over. The
-    # shipped run (c62a16f, held out: policy 0.64, open loop 0.515) relocated, over the 32 tasks
-    # whose approach moved the elbow ≤ 0.1 m, 0.84 with the policy against 0.54 open loop, over
-    # the other 18 0.28 against 0.47 (``experiments/relocation_failures.py``). On 192 task
-    # queries the cost moved the share of plans with more elbow travel from 0.44 (0) to 0.40 /
-    # 0.32 / 0.27 / 0.23 / 0.20 (10 / 30 / 100 / 300 / 1000), all planned.
-    plan_elbow_travel_cost: float = 300.0
     plan_max_steps: int = 1200  # 12 s
     # The opening search's first spread (rad per joint): with the stiff hand (kp 18, 24 mm) the
     # default 0.08 found nothing better than v = 0 (no opening); 0.02 found |v| 0.14 rad
@@ -295,8 +287,6 @@ class RelocateRunConfig:
             raise ConfigError(f"opening_init_std={self.opening_init_std} must be > 0 (rad)")
         if not (self.plan_speed > 0 and self.plan_turn_rate > 0):
             raise ConfigError(f"plan_speed={self.plan_speed} and plan_turn_rate={self.plan_turn_rate} must be > 0")
-        if not self.plan_elbow_travel_cost >= 0:
-            raise ConfigError(f"plan_elbow_travel_cost={self.plan_elbow_travel_cost} must be ≥ 0 (log-score per m; 0: off)")
 
     def ppo(self) -> PPOConfig:
         """The named budget without the imitation warm start (the policy is residual on the
@@ -338,8 +328,7 @@ class RelocateRunConfig:
 
     def planner_config(self, retreat_height: float = 0.0) -> PlannerConfig:
         return PlannerConfig(speed=self.plan_speed, max_turn_rate=self.plan_turn_rate, max_steps=self.plan_max_steps,
-                             carry_height=self.carry_height, open_s=self.open_s, retreat_height=retreat_height,
-                             elbow_travel_cost=self.plan_elbow_travel_cost)
+                             carry_height=self.carry_height, open_s=self.open_s, retreat_height=retreat_height)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -38,12 +38,6 @@ def forward(q: jax.Array) -> tuple[jax.Array, jax.Array]:
     return pos, rot
 
 
-def elbow_position(q: jax.Array) -> jax.Array:
-    """The elbow (the upper arm's end) in the world (3,) m for arm angles q (7,) rad: where the
-    redundant swivel shows, as motion the palm does not need."""
-    return jnp.asarray(SHOULDER_POS) + rot_z(q[0]) @ rot_y(q[1]) @ jnp.array([UPPER_ARM, 0.0, 0.0])
-
-
 class ArmIKResult(NamedTuple):
     q: jax.Array  # (7,) rad
     reachable: jax.Array  # () bool: inside the workspace and every joint range

@@ -32,7 +32,6 @@ from mjx_chop.errors import ConfigError
 from mjx_chop.planner import networks as N
 from mjx_chop.planner.grasp import (EulerGrid, GraspGeometry, ObjectShape, check_shape, grasp_cost, rest_height, shape_features,
                                     surface_along)
-from mjx_chop.planner.arm_ik import elbow_position
 from mjx_chop.planner.reach import GripFrame, reach_features
 from mjx_chop.planner.trajectory import Obstacles, bezier, clearance, plan_path
 from mjx_chop.rotations import euler_zyx_to_mat, mat_to_quat, quat_to_mat, rot_axis_angle, rot_z
@@ -123,12 +122,6 @@ class PlannerConfig:
     barrier_weight: float = 10.0  # weight of the mean clog term against the path length (m); 1 let a
     # relocate path graze the table by 0.5 mm past an obstacle in 15 iterations
     n_swivel: int = 32  # arm IK swivel samples for the candidates' checks
-    # Log-score per metre of elbow travel along a candidate's straight approach (arm IK with
-    # continuity from the query's arm angles at ``travel_checks`` points): where the wrist yaw
-    # meets its range the swivel takes over and the elbow swings 0.1–0.2 m while the palm moves
-    # 0.22 m. 0: not computed (the paper's ranking).
-    elbow_travel_cost: float = 0.0
-    travel_checks: int = 8
     trajectory_swivel: int = 16  # along the trajectory (plus the fine grid around the last step's swivel)
     throw_lift: float = 0.12  # m, release point above the grasp point
     throw_swing_angle: float = 0.5  # rad the sticks turn (at least) while spinning up to the release
@@ -182,7 +175,6 @@ class GraspCandidates(NamedTuple):
     phi_grasp: jax.Array  # (k·S,) rad opening while holding it (pressed)
     grasp_ok: jax.Array  # (k·S,) bool: grasp pose reachable along the approach and collision-free
     final_ok: jax.Array  # (k·S,) bool: final pose reachable and collision-free
-    elbow_travel: jax.Array  # (k·S,) m along the straight approach (0 where not computed)
 
 
 class Swing(NamedTuple):
@@ -379,32 +371,9 @@ class Planner:
         free = (jnp.min(clearance(at_grasp, query.obstacles, r_stick), axis=-1) > 0) & \
             ((jnp.min(clearance(at_target, query.obstacles, r_stick), axis=-1) > 0) | throw)
         grasp_ok = grasp_ok & valid & free
-        travel = jnp.zeros(n_all)
-        if cfg.elbow_travel_cost > 0:
-            checked_travel = jax.vmap(lambda p, q: self.elbow_travel(query, p, q))(pos[check], quat[check])
-            travel = travel.at[check].set(checked_travel)
         return GraspCandidates(bins=bins, p_config=p_config, p_reach=p_reach, continuity=continuity, score=score,
                                pos=pos, quat=quat, phi_touch=phi_touch, phi_grasp=phi_grasp, grasp_ok=grasp_ok,
-                               final_ok=final_ok, elbow_travel=travel)
-
-    def elbow_travel(self, query: PlanQuery, pos: jax.Array, quat: jax.Array) -> jax.Array:
-        """() m: the elbow's path length while the lower stick goes straight (position lerp,
-        slerp) from the query's pose to ``pos``, ``quat``, the arm IK at ``travel_checks`` points
-        each taking the previous one's angles as reference (as the trajectory's IK does)."""
-        cfg = self.config
-        u = jnp.linspace(0.0, 1.0, cfg.travel_checks)
-        path_pos = query.stick_pos + u[:, None] * (pos - query.stick_pos)
-        path_rot = quat_to_mat(quat_slerp(jnp.broadcast_to(query.stick_quat, (cfg.travel_checks, 4)),
-                                          jnp.broadcast_to(quat, (cfg.travel_checks, 4)), u))
-
-        def step(q_prev, pose):
-            q = self.frame.arm_solution(pose[0], pose[1], q_ref=q_prev, n_swivel=cfg.n_swivel).q
-            return q, elbow_position(q)
-
-        _, elbows = jax.lax.scan(step, jnp.asarray(query.arm_q, jnp.float32), (path_pos, path_rot))
-        start = elbow_position(jnp.asarray(query.arm_q, jnp.float32))
-        hops = jnp.diff(jnp.concatenate([start[None], elbows]), axis=0)
-        return jnp.sum(jnp.linalg.norm(hops, axis=-1))
+                               final_ok=final_ok)
 
     def _release_state(self, query: PlanQuery, grasp_pos: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Throw: release CoM position, release velocity (45° launch), flight time."""
@@ -461,8 +430,7 @@ class Planner:
         cfg = self.config
         cand = self.grasp_candidates(params, query, throw)
         usable = cand.grasp_ok & (cand.final_ok | throw)
-        rank = cand.score - cfg.elbow_travel_cost * cand.elbow_travel
-        chosen = jnp.argmax(jnp.where(usable, rank, -jnp.inf))
+        chosen = jnp.argmax(jnp.where(usable, cand.score, -jnp.inf))
         grasp_pos, grasp_quat = cand.pos[chosen], cand.quat[chosen]
         phi_grasp, phi_touch = cand.phi_grasp[chosen], cand.phi_touch[chosen]
         phi_open = phi_touch + cfg.open_extra
