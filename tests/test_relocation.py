@@ -45,7 +45,7 @@ def _grip(env: RelocationEnv) -> RelocationGrip:
     f = env.n_fingers
     return RelocationGrip(qpos=key.qpos.copy(), ctrl=key.ctrl.copy(), stick_pos_palm=pos, stick_quat_palm=quat,
                           contact_local=np.zeros((f, 3)), contact_stick=np.zeros(f, int), contact_mask=np.zeros(f),
-                          dq_dphi=np.zeros(env.action_size), direction=np.zeros(env.action_size), phi_scale=0.13)
+                          dq_dphi=np.zeros(env.n_hand), direction=np.zeros(env.n_hand), phi_scale=0.13)
 
 
 def _plans(env: RelocationEnv, grip: RelocationGrip, n: int = 2) -> dict[str, np.ndarray]:
@@ -448,6 +448,25 @@ def test_mean_gain_scales_the_residual_before_its_soft_bound_and_nothing_else() 
         np.testing.assert_array_equal(np.asarray(std_g), np.asarray(std))
         assert jax.tree.all(jax.tree.map(lambda a, b: bool((a == b).all()), scaled.value, params.value))
     assert with_mean_gain(params, 1.0) is params
+    # one part of the action: only its outputs change, to exactly zero with gain 0
+    channels = np.array([False, True, False])
+    off = with_mean_gain(params, 0.0, channels)
+    mean_off, std_off = net.policy_network.apply(None, off.policy, obs)
+    np.testing.assert_array_equal(np.asarray(mean_off[:, 1]), 0.0)
+    np.testing.assert_array_equal(np.asarray(mean_off[:, ::2]), np.asarray(mean[:, ::2]))
+    np.testing.assert_array_equal(np.asarray(std_off), np.asarray(std))
+
+
+def test_action_channels_split_the_action_in_order(env) -> None:
+    """``action_channels``: hand, arm, closing, in the order the env reads the action, covering it
+    once; absent parts absent."""
+    both = RelocationEnv(dataclasses.replace(env.config, arm_action_scale=0.01, close_action_scale=0.25))
+    parts = both.action_channels
+    assert list(parts) == ["hand", "arm", "close"]
+    assert [np.flatnonzero(m).tolist() for m in parts.values()] == [
+        list(range(both.n_hand)), list(range(both.n_hand, both.n_hand + 7)), [both.n_hand + 7]]
+    assert sum(m.astype(int) for m in parts.values()).tolist() == [1] * both.action_size
+    assert list(env.action_channels) == ["hand"] and env.action_channels["hand"].all()
 
 
 def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> None:
@@ -501,6 +520,36 @@ def test_relocate_job_resumes_to_the_same_result_and_plays(env, tmp_path) -> Non
     (a / "config.json").write_text(json.dumps(stored))
     with pytest.raises(ConfigError, match="another config"):
         run_relocate(cfg, str(a), str(a / "res"), progress=False, make_setup=fake_setup)
+
+
+def test_relocate_job_keeps_the_policy_with_its_arm_actions_off_where_that_relocates_more(env, tmp_path) -> None:
+    """``select_arm_off``: after training the kept policy is played on the training tasks as
+    trained and with its arm outputs zeroed; the better one (``selection_score``) is the saved
+    and evaluated policy, and a rerun of the finished run keeps the same choice and result."""
+    from mjx_chop.jobs.relocate import POLICY, load_policy, relocation_program, run_relocate, selection_score
+
+    arm_env = RelocationEnv(dataclasses.replace(env.config, n_starts=4, impl="c", nthread=1, settle_steps=5,
+                                                arm_action_scale=0.01))
+    _, cfg, fake_setup = tiny_relocation_run(arm_env)
+    cfg = dataclasses.replace(cfg, eval_replays=1)
+    out = run_relocate(cfg, str(tmp_path / "a"), str(tmp_path / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    chosen = out["arm_selection"]
+    assert chosen["arm_off_kept"] == (selection_score(chosen["arm_off"]) > selection_score(chosen["as_trained"]))
+    kept = "arm_off" if chosen["arm_off_kept"] else "as_trained"
+    # the training tasks are the held-out ones here: the held-out play is the kept variant's play
+    assert out["policy"]["mean_reward_per_step"] == pytest.approx(chosen[kept]["reward_per_step"], rel=1e-6)
+    assert chosen["as_trained"]["reward_per_step"] != chosen["arm_off"]["reward_per_step"]  # the arm outputs mattered
+    tr = relocation_program(arm_env, cfg.ppo())[0]
+    head = load_policy(str(tmp_path / "a" / POLICY), arm_env, tr)[1].policy["params"]["Dense_0"]
+    arm = arm_env.action_channels["arm"]
+    assert (not np.any(np.asarray(head["kernel"])[:, arm])) == chosen["arm_off_kept"]
+    again = run_relocate(cfg, str(tmp_path / "a"), str(tmp_path / "res"), progress=False, make_setup=fake_setup, sequences=0)
+    assert again["arm_selection"] == chosen and again["policy"]["success"] == out["policy"]["success"]
+    assert again["policy"]["mean_reward_per_step"] == out["policy"]["mean_reward_per_step"]
+    off = run_relocate(dataclasses.replace(cfg, select_arm_off=False), str(tmp_path / "b"), str(tmp_path / "res_b"),
+                       progress=False, make_setup=fake_setup, sequences=0)
+    assert off["arm_selection"] is None
+    assert off["policy"]["mean_reward_per_step"] == pytest.approx(chosen["as_trained"]["reward_per_step"], rel=1e-6)
 
 
 def test_grip_check_and_held_targets_on_the_keyframe_grip(env) -> None:

@@ -336,6 +336,18 @@ class RelocationEnv(HandTaskEnv):
         > 0) the amount of closing drive."""
         return self.n_hand + (7 if self.arm_actions else 0) + (1 if self.close_actions else 0)
 
+    @property
+    def action_channels(self) -> dict[str, np.ndarray]:
+        """Name → boolean mask (action_size,) of each part of the action present: "hand" (the
+        n_hand joint targets), "arm" (7 servo targets), "close" (the closing drive)."""
+        sizes = {"hand": self.n_hand, "arm": 7 if self.arm_actions else 0, "close": 1 if self.close_actions else 0}
+        index, out, start = np.arange(self.action_size), {}, 0
+        for name, size in sizes.items():
+            if size:
+                out[name] = (index >= start) & (index < start + size)
+            start += size
+        return out
+
     # ------------------------------------------------------------------ world-frame reads
     def stick_world(self, p) -> tuple[jax.Array, jax.Array]:
         """Both sticks' centres (2, 3) and quaternions (2, 4) in the world (free-joint qpos)."""

@@ -193,6 +193,18 @@ class RelocateRunConfig:
     # 0.64; the open loop 0.515: the training tasks' best did not pick the better policy again.
     # Default (1.0,): the policy as trained.
     selection_gains: tuple[float, ...] = (1.0,)
+    # After training, the kept policy is played on the training tasks (as selection plays it) once
+    # more with its arm actions off (the mean layer's arm outputs zeroed: the arm follows the plan
+    # as in the open loop) and the better of the two (relocations, then reward per step) is kept
+    # (``policy.msgpack``; ``eval.json`` → ``arm_selection``). Only with arm actions and policy
+    # selection. PPO learns through the arm actions — trained without them (``arm_action_scale``
+    # 0, `make relocate` at bd43cd5, stopped at epoch 168) the training tasks went 0.42 → 0.19 /
+    # 0.16 / 0.14 / 0.17 at epochs 40 / 80 / 120 / 160, against 0.39 → 0.125 / 0.31 / 0.41 / 0.44
+    # with them — but the arm residual it ends with costs relocations: the shipped run's kept
+    # policy relocates 0.50 of the training tasks as trained and 0.53 with its arm actions off,
+    # 0.64 and 0.68 of the 50 held-out tasks (the open loop 0.515; notes of issue 12). It acts
+    # after training, so a finished run resumed by code that has it makes the choice then.
+    select_arm_off: bool = True
     # The held-out evaluation plays every task eval_replays times: once deterministically, then
     # with Gaussian noise of eval_noise (action units, every step) on every action, far below
     # anything a policy would notice. One replay is one draw of a chaotic outcome: with noise
@@ -242,6 +254,8 @@ class RelocateRunConfig:
             raise ConfigError(f"throw_tasks={self.throw_tasks} must be ≥ 0")
         if not self.selection_gains or not all(isinstance(g, (int, float)) and 0 < g <= 2 for g in self.selection_gains):
             raise ConfigError(f"selection_gains={self.selection_gains!r} must be a non-empty list of gains in (0, 2]")
+        if not isinstance(self.select_arm_off, bool):
+            raise ConfigError(f"select_arm_off={self.select_arm_off!r} must be true or false")
         if not (isinstance(self.select_every_calls, int) and self.select_every_calls >= 0):
             raise ConfigError(f"select_every_calls={self.select_every_calls!r} must be an integer ≥ 0 (jitted calls; "
                               "0: keep the last policy)")
@@ -756,11 +770,13 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     ckpt = os.path.join(out_dir, CHECKPOINT)
     policy_path = os.path.join(out_dir, POLICY)
     done_calls = 0
+    arm_selection: dict[str, Any] | None = None  # the after-training choice (``select_arm_off``), once made
     if os.path.exists(ckpt) and not overwrite:  # written by any layout: the state on disk is global
         host, extra = load_state(ckpt, ts)
         ts = dp.from_host(host)
         history, done_calls = extra["history"], int(extra["calls"])
         selection = extra.get("selection", [])
+        arm_selection = extra.get("arm_selection")
         if progress:
             print(f"resumed from {ckpt} after {done_calls} calls (epoch {int(host.epoch)})", flush=True)
     n_calls = ppo.num_epochs // ppo.epochs_per_call
@@ -831,6 +847,20 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
     if selection:
         save_policy(os.path.join(out_dir, FINAL_POLICY), ts.normalizer, ts.params)
         state = load_policy(policy_path, env, tr)
+        if config.select_arm_off and env.arm_actions:
+            if arm_selection is None:
+                arm_selection = choose_arm_off(env, tr, select_bank, state)
+                # the choice first, then the policy: a rerun after a kill between the two zeroes again (idempotent)
+                save_state(ckpt, ts, {"history": history, "calls": n_calls, "selection": selection,
+                                      "arm_selection": arm_selection})
+                if progress:
+                    print(f"kept policy on the {select_bank.n_tasks} training tasks: success "
+                          f"{arm_selection['as_trained']['success']:.2f} as trained, "
+                          f"{arm_selection['arm_off']['success']:.2f} with its arm actions off: "
+                          f"{'arm actions off' if arm_selection['arm_off_kept'] else 'as trained'}", flush=True)
+            if arm_selection["arm_off_kept"]:
+                state = (state[0], with_mean_gain(state[1], 0.0, env.action_channels["arm"]))
+                save_policy(policy_path, *state)
         final = evaluate(env, eval_tasks, tr.policy_mean, final_state, **replays)
     else:
         save_policy(policy_path, ts.normalizer, ts.params)
@@ -864,6 +894,7 @@ def run_relocate(config: RelocateRunConfig, out_dir: str, results_dir: str, over
               "policy_carried_share": replayed(trained, "carried"), "open_loop_carried_share": replayed(open_loop, "carried"),
               "selected_epoch": selected["epoch"] if selected else ppo.num_epochs,
               "selected_gain": selected.get("gain", 1.0) if selected else 1.0,
+              "arm_selection": arm_selection,
               "final_policy_success": replayed(final or trained),
               "final_policy_carried_share": replayed(final or trained, "carried"),
               "selection": selection,
@@ -897,10 +928,11 @@ def task_logits(row: dict, temperature: float) -> jax.Array:
 MEAN_LAYER = "Dense_0"  # the policy network's mean head (brax's policy MLP + its Dense output layer)
 
 
-def with_mean_gain(params: Any, gain: float) -> Any:
+def with_mean_gain(params: Any, gain: float, channels: np.ndarray | None = None) -> Any:
     """``params`` (PPONetworkParams) with the policy's mean layer (kernel and bias) × ``gain``: the
     pre-squash mean x becomes gain·x, so the residual action m·x/(1+|x|) (m = ``mean_clip``)
-    scales by ``gain`` where |x| ≪ 1; the exploration σ and the value net are unchanged."""
+    scales by ``gain`` where |x| ≪ 1 (gain 0: exactly zero); the exploration σ and the value net
+    are unchanged. ``channels``: a boolean mask (action_size,) of the outputs scaled (None: all)."""
     if gain == 1.0:
         return params
     found = []
@@ -908,12 +940,27 @@ def with_mean_gain(params: Any, gain: float) -> Any:
     def scale(path, leaf):
         hit = any(getattr(k, "key", None) == MEAN_LAYER for k in path)
         found.append(hit)
-        return leaf * jnp.asarray(gain, leaf.dtype) if hit else leaf
+        if not hit:
+            return leaf
+        factor = jnp.asarray(gain, leaf.dtype) if channels is None else jnp.where(jnp.asarray(channels), gain, 1.0).astype(leaf.dtype)
+        return leaf * factor  # the last axis of the kernel and the bias is the action's
 
     policy = jax.tree_util.tree_map_with_path(scale, params.policy)
     if not any(found):
         raise ValueError(f"the policy has no layer named {MEAN_LAYER!r} to scale")
     return params.replace(policy=policy)
+
+
+def choose_arm_off(env: RelocationEnv, tr, bank: Tasks, state: tuple[Any, Any]) -> dict[str, Any]:
+    """The kept policy ``state`` = (normalizer, params) played on ``bank`` (the training tasks,
+    deterministic, as policy selection plays them) as trained and with its arm actions off
+    (``with_mean_gain`` 0 on the arm's outputs); ``arm_off_kept`` when that scores higher by
+    ``selection_score`` (ties: as trained)."""
+    rows = {}
+    for name, params in (("as_trained", state[1]), ("arm_off", with_mean_gain(state[1], 0.0, env.action_channels["arm"]))):
+        r = evaluate(env, bank, tr.policy_mean, (state[0], params))
+        rows[name] = {"success": r["success_rate"], "reward_per_step": r["mean_reward_per_step"], "carried_share": r["carried_share"]}
+    return rows | {"arm_off_kept": selection_score(rows["arm_off"]) > selection_score(rows["as_trained"])}
 
 
 def selection_score(row: dict) -> tuple[float, float]:
