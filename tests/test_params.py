@@ -12,7 +12,10 @@ import pytest
 from mjx_chop.errors import ConfigError
 from mjx_chop.scene import reduced_config
 from mjx_chop.sim.env import ChopsticksEnv, EnvConfig
-from mjx_chop.sim.params import batch_params, default_params, make_params
+from mujoco import batch as mj_batch
+
+from mjx_chop.sim.backends import batch_model
+from mjx_chop.sim.params import PARAM_NAMES, batch_params, default_params, make_params, write_to_batch
 
 BATCH = 4
 STEPS = 10  # control steps (40 physics steps)
@@ -41,11 +44,13 @@ def _rollout(env: ChopsticksEnv, params):
     actions = 0.3 * jnp.sin(jnp.arange(STEPS)[:, None, None] * 0.7 + jnp.arange(env.action_size)[None, None, :])
     actions = jnp.broadcast_to(actions, (STEPS, BATCH, env.action_size))
 
+    axes = None if params is None else 0
+
     @jax.jit
     def run(params):
-        s = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), BATCH), params)
+        s = jax.vmap(env.reset, in_axes=(0, axes))(jax.random.split(jax.random.key(0), BATCH), params)
         def body(s, a):
-            s = jax.vmap(env.step)(s, a, params)
+            s = jax.vmap(env.step, in_axes=(0, 0, axes))(s, a, params)
             return s, s.physics.qpos
         return jax.lax.scan(body, s, actions)[1]
 
@@ -80,15 +85,33 @@ def test_backends_agree_on_the_same_change(envs, runs) -> None:
     assert err < EFFECT_ATOL
 
 
-def test_default_params_are_the_model(envs) -> None:
-    """Passing the model's own values gives the same trajectory as passing none (native), up to
-    the float32 rounding of the parameters."""
-    env = envs["c"]
-    s0 = jax.jit(env.reset)(jax.random.key(0))
-    a = jnp.full(env.action_size, 0.2)
-    plain = jax.jit(env.step)(s0, a)
-    with_params = jax.jit(env.step)(s0, a, make_params(env.mj_model, "c"))
-    np.testing.assert_allclose(np.asarray(plain.physics.qpos), np.asarray(with_params.physics.qpos), atol=1e-6, rtol=0)
+def test_default_params_are_the_model_exactly(envs, runs) -> None:
+    """Native: the model's own values, float32 in the pytree, reach the batch as the model's
+    float64 values (a 1e-8 rounding of solimp alone changed 5 of 50 relocation outcomes), while a
+    changed entry is written as given; a rollout passing them steps bit for bit like one passing
+    none, also after changed params were written."""
+    model = envs["c"].mj_model
+    base = jax.tree.map(np.asarray, default_params(model))
+    rounded = [name for name, field in (("pair_solimp", model.pair_solimp), ("pair_solref", model.pair_solref),
+                                        ("body_mass", model.body_mass))
+               if np.any(field.astype(np.float32).astype(np.float64) != field)]
+    assert rounded, "the reduced scene must have parameters float32 cannot hold exactly"
+    rows = {name: np.broadcast_to(getattr(base, name), (2,) + getattr(base, name).shape).copy() for name in PARAM_NAMES}
+    rows["pair_solimp"][1, 0, 0] = 0.5
+    batch = mj_batch.Batch(batch_model(model), nsim=2, nthread=1)
+    write_to_batch(batch, model, rows)
+    solimp = batch.expand("pair_solimp")
+    np.testing.assert_array_equal(solimp[0], model.pair_solimp)
+    assert solimp[1, 0, 0] == np.float32(0.5) and np.array_equal(solimp[1, 1:], model.pair_solimp[1:])
+    for field, value in (("pair_friction", model.pair_friction), ("pair_solref", model.pair_solref),
+                         ("opt.impratio", model.opt.impratio), ("actuator_gainprm", model.actuator_gainprm),
+                         ("actuator_biasprm", model.actuator_biasprm), ("body_mass", model.body_mass),
+                         ("body_inertia", model.body_inertia)):
+        np.testing.assert_array_equal(batch.expand(field)[:], np.broadcast_to(value, (2,) + np.shape(value)), err_msg=field)
+
+    plain = _rollout(envs["c"], None)
+    np.testing.assert_array_equal(runs["c"][0], plain)
+    assert np.abs(runs["c"][1][:, CHANGED] - plain[:, CHANGED]).max() > MIN_EFFECT
 
 
 def test_noslip_refused_on_jax_and_honoured_on_native() -> None:

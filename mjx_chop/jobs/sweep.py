@@ -42,16 +42,11 @@ from mjx_chop.scene.builder import STICK_NAMES
 from mjx_chop.sim.params import PhysicsParams, default_params, make_params
 
 # Sweepable parameters: how one value is checked and written into the contact pairs / options.
-# The relocation sweeps' groups train the relocation run as the shipped relocation sweeps
-# (experiments/results/sweeps/relocate/) measured it, before these fields existed or changed:
-# no closing action, no closing refinement, finger targets within the joint ranges, the plan's
-# object orientation throughout. Rerun them with the run's defaults and drop these. The sweep
-# scores its groups with its own deterministic play, so the run's replays are pinned to one, and
-# selects no policy, so the selection's gains are the trained policy's alone.
-SWEEP_RUN_PINNED = {"close_refine_tasks": 0, "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1,
-                    "sigma_start": 0.2, "sigma_end": 0.05, "selection_gains": (1.0,)}
-SWEEP_ENV_PINNED = {"close_action_scale": 0.0, "hand_ctrl_margin": 0.0, "object_rot_reference": "plan",
-                    "reward_form": "product"}
+# The relocation sweeps' groups train the default relocation run, except where the run's own
+# scoring would duplicate the sweep's: the sweep scores its groups with its own deterministic
+# play, so the run's replays are one, and selects no policy (no selection calls), so the
+# selection's gains are the trained policy's alone.
+SWEEP_RUN_PINNED = {"select_every_calls": 0, "eval_replays": 1, "selection_gains": (1.0,)}
 PARAM_WIDTH = {"solimp": 3, "impratio": 1, "friction": 1, "solref": 2, "noslip": 1}
 PAPER_VALUES: dict[str, list] = {
     "solimp": [[0.85, 0.9, 0.001], [0.9, 0.95, 0.001], [0.95, 0.99, 0.001], [0.99, 0.999, 0.001]],
@@ -161,10 +156,9 @@ class SweepConfig:
 
     def relocation(self) -> RelocateRunConfig:
         """The relocation run of task "relocate" (this sweep's impl on its scene). By default
-        the run as the shipped sweeps measured it (``SWEEP_RUN_PINNED``, ``SWEEP_ENV_PINNED``)."""
+        the default run without its own scoring and selection (``SWEEP_RUN_PINNED``)."""
         if self.relocate is None:
             rc = RelocateRunConfig(style=self.style, budget=self.budget, **SWEEP_RUN_PINNED)
-            rc = dataclasses.replace(rc, env=dataclasses.replace(rc.env, **SWEEP_ENV_PINNED))
         else:
             rc = self.relocate
         return rc if self.impl is None else dataclasses.replace(rc, env=dataclasses.replace(rc.env, impl=self.impl))

@@ -50,7 +50,8 @@ PARAM_NAMES = tuple(PhysicsParams.__dataclass_fields__)
 
 
 def default_params(model: mujoco.MjModel) -> PhysicsParams:
-    """The model's own values (float32, noslip as int32)."""
+    """The model's own values (float32, noslip as int32). The native backend maps entries left
+    at these values back to the model's float64 ones, so they simulate exactly ``params=None``."""
     f32 = np.float32
     return PhysicsParams(
         pair_friction=jnp.asarray(model.pair_friction, f32),
@@ -151,24 +152,39 @@ def apply_to_mjx(mjx_model: Any, params: PhysicsParams) -> Any:
     )
 
 
-# Batch field name → how to write it from a flat (n, ...) params row set.
+def _model_where_unchanged(value: np.ndarray, model_value: np.ndarray) -> np.ndarray:
+    """``value`` (float32 from a PhysicsParams) in float64, with every entry that equals the
+    model's own value rounded to float32 replaced by the model's float64 value, so a parameter
+    left at its default simulates the model itself (contact dynamics amplify a 1e-8 difference
+    into different outcomes within a second)."""
+    value = np.asarray(value)
+    model_value = np.asarray(model_value, np.float64)
+    same = value == model_value.astype(value.dtype)
+    return np.where(same, model_value, value.astype(np.float64))
+
+
 def write_to_batch(batch: Any, model: mujoco.MjModel, params: dict[str, np.ndarray]) -> None:
     """Write flat per-simulation ``params`` ((n, ...) numpy arrays, n = batch.nsim) into the
-    expanded model fields of a ``mujoco.batch.Batch`` (fields are expanded on first use)."""
-    batch.expand("pair_friction")[:] = params["pair_friction"]
-    batch.expand("pair_solref")[:] = params["pair_solref"]
-    batch.expand("pair_solimp")[:] = params["pair_solimp"]
-    batch.expand("opt.impratio")[:] = params["impratio"]
+    expanded model fields of a ``mujoco.batch.Batch`` (fields are expanded on first use).
+    Entries equal to the model's value in their own precision get the model's exact value."""
+    batch.expand("pair_friction")[:] = _model_where_unchanged(params["pair_friction"], model.pair_friction)
+    batch.expand("pair_solref")[:] = _model_where_unchanged(params["pair_solref"], model.pair_solref)
+    batch.expand("pair_solimp")[:] = _model_where_unchanged(params["pair_solimp"], model.pair_solimp)
+    batch.expand("opt.impratio")[:] = _model_where_unchanged(params["impratio"], model.opt.impratio)
     batch.expand("opt.noslip_iterations")[:] = params["noslip_iterations"]
+    kp = _model_where_unchanged(params["kp"], model.actuator_gainprm[:, 0])
+    kv = _model_where_unchanged(params["kv"], -model.actuator_biasprm[:, 2])
     gain = batch.expand("actuator_gainprm")
     gain[:] = model.actuator_gainprm
-    gain[:, :, 0] = params["kp"]
+    gain[:, :, 0] = kp
     bias = batch.expand("actuator_biasprm")
     bias[:] = model.actuator_biasprm
-    bias[:, :, 1] = -params["kp"]
-    bias[:, :, 2] = -params["kv"]
-    ratio = np.where(model.body_mass > 0, params["body_mass"] / np.where(model.body_mass > 0, model.body_mass, 1), 1)
-    batch.expand("body_mass")[:] = params["body_mass"]
+    # The model's own bias where kp is unchanged (a position servo's is -kp; keep whatever it is).
+    bias[:, :, 1] = np.where(kp == model.actuator_gainprm[:, 0], model.actuator_biasprm[:, 1], -kp)
+    bias[:, :, 2] = -kv
+    mass = _model_where_unchanged(params["body_mass"], model.body_mass)
+    ratio = np.where(model.body_mass > 0, mass / np.where(model.body_mass > 0, model.body_mass, 1), 1)
+    batch.expand("body_mass")[:] = mass
     batch.expand("body_inertia")[:] = model.body_inertia[None] * ratio[..., None]
 
 
