@@ -695,7 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--impl", default=None, help="backend: c (default on CPU) or jax")
     s.add_argument("--envs-per-group", type=int, default=None, help="envs per setting×seed (cpu default 32)")
     s.add_argument("--epochs", type=int, default=None, help="epochs (default: the budget's)")
-    s.add_argument("--out", default=None, help="run folder: config, checkpoint (default runs/sweeps/PARAM)")
+    s.add_argument("--out", default=None, help="run folder: config, checkpoint (default runs/sweeps/PARAM; task relocate: runs/sweeps/relocate/PARAM)")
     s.add_argument("--results", default=None, help="folder for sweep.json/.png/.md (default: the run folder)")
     s.add_argument("--overwrite", action="store_true", help="start over instead of resuming")
     s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
