@@ -144,6 +144,14 @@ def test_relocation_sweep_result_matches_todays_config(param: str) -> None:
     assert _recorded(recorded["ppo"]) == _plain(cfg.ppo().__dict__)
     assert _plain(ran.env.to_dict()) == _plain(cfg.relocation().env.to_dict())
     assert recorded["tracking"] == {k: v for k, v in _plain(ran.env.to_dict()).items() if k in recorded["tracking"]}
+    # The group at the scene's own value simulates the shipped run's physics exactly (no float32
+    # copy of the model's parameters) on the same held-out tasks: its deterministic open-loop play
+    # is the relocation run's, task for task.
+    nominal = getattr(ran.env.scene, param)
+    index = [tuple(v) if isinstance(v, list) else v for v in result["values"]].index(nominal)
+    run = _load("relocate/standard/eval.json")
+    assert result["eval_tasks"] == run["tasks"]
+    assert result["open_loop_success"][index] == run["open_loop_success_deterministic"]
 
 
 def test_provenance_names_the_code_imported_at_start(monkeypatch) -> None:
