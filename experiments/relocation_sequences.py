@@ -25,7 +25,7 @@ the judged end; and the hand's joint error (rad, norm) against its reference at 
 step. For the first relocation also the upper stick's error when the release begins and when it
 has opened.
 
-Run: .venv/bin/python experiments/relocation_sequences.py [RUN_DIR]  (about 15 minutes on 2
+Run: .venv/bin/python experiments/relocation_sequences.py [RUN_DIR]  (about 6 minutes on 2
 cores) → experiments/results/relocation_sequences.json
 """
 from __future__ import annotations
@@ -42,8 +42,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_chop.control.relocation import (RelocationEnv, RelocationGrip, Tasks, drive_offsets, judge, led_openings,
-                                         make_tasks, play_tasks)
+from mjx_chop.control.relocation import (RelocationEnv, RelocationGrip, Tasks, drive_offsets, drive_parts, judge,
+                                         led_openings, make_tasks, play_tasks, widest_and_closing)
 from mjx_chop.io import provenance, write_json
 from mjx_chop.jobs.relocate import (POLICY, SETUP, RelocateRunConfig, grip_planner, load_policy, load_setup,
                                     plan_sequence_step, relocation_program)
@@ -89,29 +89,26 @@ def reclosed_plans(plans: dict[str, np.ndarray], planner, release_steps: int) ->
 
 def drive_from_widest(env: RelocationEnv, grip: RelocationGrip, tasks: Tasks, plans: dict[str, np.ndarray],
                       widest_before: np.ndarray) -> tuple[Tasks, np.ndarray]:
-    """``make_tasks``'s hand drive and reference recomputed with the widest opening so far
-    starting at ``widest_before`` (N,) rad (−inf: the plan's own); returns the tasks and the
-    widest opening at their end."""
+    """``make_tasks``'s hand drive and reference with the widest opening so far starting at
+    ``widest_before`` (N,) rad (−inf: the plan's own): ``drive_parts`` and ``widest_and_closing``
+    run on the openings with that value put before them. Returns the tasks and the widest
+    opening at their end."""
     c = env.config
     pad = tasks.drive.shape[1] - np.shape(plans["phi"])[1]
     phi = np.asarray(plans["phi"], np.float64)
     phi = np.concatenate([phi, np.repeat(phi[:, -1:], pad, axis=1)], axis=1)
-    scale = ((lambda f: f / grip.phi_scale) if grip.drive_phi is None
-             else (lambda f: np.interp(f, grip.drive_phi, grip.drive_scale)))
-
-    def widest_and_closing(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        widest = np.maximum.accumulate(np.maximum(p, widest_before[:, None]), axis=1)
-        return widest, np.clip((widest - p) / grip.close_span, 0.0, None)
-
-    widest, closing = widest_and_closing(led_openings(phi, c.drive_lead_steps))
-    drive = drive_offsets(env, scale(widest)[..., None] * grip.direction, closing, grip.close_direction)
-    widest_ref, closing_ref = widest_and_closing(phi)
-    q_ref = (grip.qpos[np.asarray(env.base.hand_qadr)] + widest_ref[..., None] * grip.dq_dphi
-             + closing_ref[..., None] * grip.close_dq)
+    led = led_openings(phi, c.drive_lead_steps)
+    start = np.where(np.isfinite(widest_before), widest_before, led[:, 0])[:, None]
+    opening, closing = drive_parts(grip, np.concatenate([start, led], axis=1))
+    drive = drive_offsets(env, opening[:, 1:], closing[:, 1:], grip.close_direction)
+    start_ref = np.where(np.isfinite(widest_before), widest_before, phi[:, 0])[:, None]
+    widest, closing_ref = widest_and_closing(grip, np.concatenate([start_ref, phi], axis=1))
+    q_ref = (grip.qpos[np.asarray(env.base.hand_qadr)] + widest[:, 1:, None] * grip.dq_dphi
+             + closing_ref[:, 1:, None] * grip.close_dq)
     f32 = jnp.float32
     out = dataclasses.replace(tasks, drive=jnp.asarray(drive, f32), q_hand_ref=jnp.asarray(q_ref, f32),
                               hand_vel=jnp.asarray(np.gradient(q_ref, c.scene.ctrl_dt, axis=1), f32))
-    return out, widest.max(axis=1)
+    return out, np.maximum(start[:, 0], led.max(axis=1))
 
 
 class StickErrors:
