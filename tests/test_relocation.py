@@ -13,8 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, body_rates, curriculum,
-                                         draw_starts, judge, make_tasks, with_episode_len)
+from mjx_chop.control.relocation import (DriveDoesNotOpen, RelocationConfig, RelocationEnv, RelocationGrip, body_rates,
+                                         curriculum, draw_starts, judge, make_tasks, with_episode_len)
 from mjx_chop.errors import ConfigError
 from mjx_chop.planner.arm_ik import forward
 from mjx_chop.planner.grasp import KINDS
@@ -587,9 +587,49 @@ def test_grip_check_and_held_targets_on_the_keyframe_grip(env) -> None:
         body = d.body(s)
         np.testing.assert_allclose(tips[k], body.xpos + env.config.scene.stick_half_length * body.xmat.reshape(3, 3)[:, 0],
                                    atol=1e-9)
-    with pytest.raises(ConfigError, match="does not open"):
+    with pytest.raises(DriveDoesNotOpen, match="does not open"):
         calibrate_drive_scale(env, grip.qpos, grip.ctrl, np.zeros(env.action_size), 0.03, 0.2,
                               scales=np.array([0.0, 1.0, 2.0]))
+
+
+def test_a_grip_whose_drive_does_not_open_is_passed_over() -> None:
+    """``pick_grip`` tries the ranked grips in order: a grip whose drive does not open is passed
+    over (and recorded), the first that opens is chosen with its own check; when none of the
+    first ``max_tries`` opens, a ConfigError names the last reason."""
+    from mjx_chop.jobs.relocate import pick_grip
+
+    choices = [(7, np.full(5, 0.1), np.zeros(30), np.zeros((5, 3))), (3, np.full(5, 0.11), np.ones(30), np.zeros((5, 3))),
+               (5, np.full(5, 0.12), np.ones(30), np.zeros((5, 3)))]
+    record = {"chosen": 7, "check": {"tip_gap_m": 0.007}, "_checks": {7: {"tip_gap_m": 0.007}, 3: {"tip_gap_m": 0.009},
+                                                                       5: {"tip_gap_m": 0.012}}}
+    tried = []
+
+    def opens_from_011(x, q_hand, points):
+        tried.append(float(x[0]))
+        if x[0] < 0.105:
+            raise DriveDoesNotOpen("the hand's drive does not open the sticks")
+        return "drive"
+
+    (i, x, q_hand, _), out, rec = pick_grip(choices, dict(record), opens_from_011)
+    assert (i, out, tried) == (3, "drive", [0.1, 0.11]) and q_hand[0] == 1.0
+    assert rec["chosen"] == 3 and rec["check"] == {"tip_gap_m": 0.009} and "_checks" not in rec
+    assert [r["candidate"] for r in rec["drive_rejected"]] == [7]
+    (i, _, _, _), _, rec = pick_grip(choices[1:], dict(record), opens_from_011)
+    assert i == 3 and rec["drive_rejected"] == []
+
+    def never(x, q_hand, points):
+        raise DriveDoesNotOpen("the hand's drive does not open the sticks")
+
+    tried.clear()
+    with pytest.raises(ConfigError, match="none of the 2 best-ranked grips"):
+        pick_grip(choices, dict(record), lambda *a: (tried.append(1), never(*a)), max_tries=2)
+    assert len(tried) == 2
+
+    def broken(x, q_hand, points):
+        raise ValueError("not a drive failure")
+
+    with pytest.raises(ValueError):  # only a drive that does not open moves on
+        pick_grip(choices, dict(record), broken)
 
 
 def test_drive_table_and_closing_drive_in_the_tasks(env) -> None:
@@ -629,8 +669,9 @@ def test_drive_table_and_closing_drive_in_the_tasks(env) -> None:
 
 
 def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:
-    """``grip_candidates`` 0 → the style's default x; 3 → the candidate whose settled grip ranks
-    first among those whose IK reaches every contact; a given ``grip_x`` is used as is."""
+    """``grip_candidates`` 0 → the style's default x; 3 → the candidates whose IK reaches every
+    contact, in the order their settled grips rank, the first the record's ``chosen``; a given
+    ``grip_x`` is used as is."""
     from mjx_chop.control.tracking import TrackingConfig, TrackingEnv
     from mjx_chop.grip.ik import GripIK
     from mjx_chop.grip.styles import parse_style
@@ -638,17 +679,20 @@ def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:
 
     style = parse_style("standard")
     ik = GripIK(TrackingEnv(TrackingConfig()).mj_model, env.info)
-    x0, _, _, rec0 = choose_grip(RelocateRunConfig(grip_candidates=0), env, ik, style)
-    np.testing.assert_allclose(x0, ik.default_x(style), atol=1e-6)
+    choices0, rec0 = choose_grip(RelocateRunConfig(grip_candidates=0), env, ik, style)
+    assert len(choices0) == 1 and choices0[0][0] == 0
+    np.testing.assert_allclose(choices0[0][1], ik.default_x(style), atol=1e-6)
     assert rec0["candidates"] == 1 and rec0["chosen"] == 0
-    x3, q3, pts, rec3 = choose_grip(RelocateRunConfig(grip_candidates=3), env, ik, style)
-    assert rec3["candidates"] == 3 and q3.shape == (env.action_size,) and pts.shape == (5, 3)
-    assert rec3["checks"][0]["candidate"] == rec3["chosen"]
+    choices3, rec3 = choose_grip(RelocateRunConfig(grip_candidates=3), env, ik, style)
+    i3, x3, q3, pts = choices3[0]
+    assert rec3["candidates"] == 3 and q3.shape == (env.action_size,) and pts.shape == (5, 3) and x3.shape == (5,)
+    assert [c["candidate"] for c in rec3["checks"]] == [c[0] for c in choices3] and i3 == rec3["chosen"]
+    assert set(rec3["_checks"]) == {c[0] for c in choices3}
     chosen = rec3["check"]  # the chosen grip settled again: the check the ranking saw
     assert (not chosen["held"], chosen["tip_gap_m"]) == (rec3["checks"][0]["dropped"], pytest.approx(rec3["checks"][0]["tip_gap_m"], abs=1e-5))
     given = (0.11, 0.12, 0.12, 0.12, 0.13)
-    xg, _, _, _ = choose_grip(RelocateRunConfig(grip_x=given), env, ik, style)
-    np.testing.assert_allclose(xg, given, atol=1e-6)
+    choices_g, _ = choose_grip(RelocateRunConfig(grip_x=given), env, ik, style)
+    np.testing.assert_allclose(choices_g[0][1], given, atol=1e-6)
     with pytest.raises(ConfigError, match="grip_x has 2"):
         RelocateRunConfig(grip_x=(0.1, 0.1)).validate()
 

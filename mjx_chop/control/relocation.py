@@ -913,6 +913,11 @@ def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict
     return ClosingRefinement(w, close_dq, record)
 
 
+class DriveDoesNotOpen(ConfigError):
+    """The grip's measured drive does not open its sticks (``calibrate_drive_scale``): the
+    relocation cannot use that grip."""
+
+
 def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, direction: np.ndarray, gap0: float,
                           gap_per_rad: float, scales: np.ndarray = np.linspace(0.0, 3.0, 13)
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -933,7 +938,7 @@ def calibrate_drive_scale(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, 
     while keep < len(scales) and held[keep] and np.isfinite(phi[keep]) and phi[keep] > phi[keep - 1] + 1e-4:
         keep += 1
     if keep < 2:
-        raise ConfigError(f"the hand's drive does not open the sticks (φ at s = {np.round(scales[:3], 2).tolist()}: "
+        raise DriveDoesNotOpen(f"the hand's drive does not open the sticks (φ at s = {np.round(scales[:3], 2).tolist()}: "
                           f"{np.round(phi[:3], 4).tolist()} rad); the grip cannot relocate")
     phi, s = phi[:keep] - phi[0], np.asarray(scales, np.float64)[:keep]
     dq = q[:keep, hand] - q[:1, hand]

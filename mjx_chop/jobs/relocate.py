@@ -19,7 +19,7 @@ import io
 import json
 import os
 import time
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -28,7 +28,8 @@ import numpy as np
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop import distributed
 from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, cpu_budget, data_parallel, paper_budget
-from mjx_chop.control.relocation import (RelocationConfig, RelocationEnv, RelocationGrip, Tasks, calibrate_drive_scale,
+from mjx_chop.control.relocation import (DriveDoesNotOpen, RelocationConfig, RelocationEnv, RelocationGrip, Tasks,
+                                         calibrate_drive_scale,
                                          check_settled_grip, refine_close_direction, search_close_direction, search_drive_direction,
                                          curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len,
@@ -64,6 +65,7 @@ REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
 SEQUENCE_LENGTH = 8  # relocations per consecutive sequence (paper §7: 8 objects per task)
 GRIP_X_SPREAD = 0.015  # m: the grip candidates' normal spread around the style's default x (uniform draws in the box: 0 of 31 reached)
+MAX_GRIP_TRIES = 8  # best-ranked grip candidates tried, in order, until one's drive opens its sticks (``pick_grip``)
 CHECKPOINT = "checkpoint.npz"
 
 
@@ -393,20 +395,28 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         impl=config.env.impl))
     ik = GripIK(tracking.mj_model, tracking.info)
     env = RelocationEnv(config.env)
-    x, q_hand, points, grip_record = choose_grip(config, env, ik, style, progress)
+    choices, grip_record = choose_grip(config, env, ik, style, progress)
     times["grip_ik_and_settle"] = time.perf_counter() - t
     t = time.perf_counter()
     phi_scale = float(np.mean([m.max_opening for m in tracking.config.maneuvers]))
     if config.calibrate_drive:
-        grip = make_relocation_grip(env, style, q_hand, points, np.zeros(env.n_hand), np.zeros(env.n_hand),
-                                    phi_scale)
-        planner = grip_planner(config, env, grip)
-        v = search_drive_direction(env, grip.qpos, grip.ctrl, progress=progress)
-        phi, scale, dq = calibrate_drive_scale(env, grip.qpos, grip.ctrl, v, planner.geom.gap0, planner.geom.gap_per_rad)
-        grip = dataclasses.replace(grip, direction=v, dq_dphi=dq, drive_phi=phi, drive_scale=scale)
+        def with_drive(x, q_hand, points):
+            grip = make_relocation_grip(env, style, q_hand, points, np.zeros(env.n_hand), np.zeros(env.n_hand),
+                                        phi_scale)
+            planner = grip_planner(config, env, grip)
+            v = search_drive_direction(env, grip.qpos, grip.ctrl, progress=progress)
+            phi, scale, dq = calibrate_drive_scale(env, grip.qpos, grip.ctrl, v, planner.geom.gap0,
+                                                   planner.geom.gap_per_rad)
+            return dataclasses.replace(grip, direction=v, dq_dphi=dq, drive_phi=phi, drive_scale=scale), planner, v
+
+        (_, x, q_hand, points), (grip, planner, v), grip_record = pick_grip(choices, grip_record, with_drive,
+                                                                             progress=progress)
         opening_record = {"search": "static (search_drive_direction)", "direction_rad": v.tolist(),
-                          "drive_phi_rad": np.round(phi, 5).tolist(), "drive_scale": np.round(scale, 4).tolist()}
+                          "drive_phi_rad": np.round(grip.drive_phi, 5).tolist(),
+                          "drive_scale": np.round(grip.drive_scale, 4).tolist()}
     else:
+        _, x, q_hand, points = choices[0]
+        grip_record.pop("_checks", None)
         search = OpeningSearch(init_std=config.opening_init_std)
         opening = search_opening(tracking, stack_grips([make_grip(tracking, style, q_hand, points)]), search, progress)
         grip = make_relocation_grip(env, style, q_hand, points, opening.dq_dphi[0], opening.direction[0], phi_scale)
@@ -457,12 +467,14 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
 
 
 def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style, progress: bool = False
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-    """The grip's contact layout x (5,) m, its IK hand pose (n_hand,) rad and contact points in
-    the palm (5, 3) m, and a record: ``config.grip_x``, the default x (``grip_candidates`` 0), or
-    the best-ranked (``GripCheck.rank``) of the default x and ``grip_candidates − 1`` draws around
-    it (``GRIP_X_SPREAD``, clipped to the IK's box) whose IK reaches every contact (< 1 mm), each
-    settled in the relocation scene."""
+                ) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], dict[str, Any]]:
+    """The grips to try, best first, each (contact layout x (5,) m, IK hand pose (n_hand,) rad,
+    contact points in the palm (5, 3) m), and a record: ``config.grip_x``, the default x
+    (``grip_candidates`` 0), or the default x and ``grip_candidates − 1`` draws around it
+    (``GRIP_X_SPREAD``, clipped to the IK's box) whose IK reaches every contact (< 1 mm), each
+    settled in the relocation scene and ranked by ``GripCheck.rank``. The record's ``chosen`` and
+    ``check`` describe the first; ``setup`` moves on to the next where a grip's drive does not
+    open the sticks (``pick_grip``)."""
     if config.grip_x is not None:
         xs = np.asarray(config.grip_x, np.float32)[None]
     else:
@@ -489,9 +501,44 @@ def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style
     record["chosen"] = chosen
     if chosen in checks:
         record["check"] = checks[chosen]._asdict()
-    pts = np.asarray(ik.contact_points(jnp.asarray(xs[chosen]), jnp.asarray(result.theta[chosen]),
-                                       jax.tree.map(lambda a: a[chosen], sa)))
-    return xs[chosen], result.q[chosen], pts, record
+    record["_checks"] = {i: c._asdict() for i, c in checks.items()}
+    order = [i for _, i in ranked] or [0]
+
+    def choice(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pts = np.asarray(ik.contact_points(jnp.asarray(xs[i]), jnp.asarray(result.theta[i]),
+                                           jax.tree.map(lambda a: a[i], sa)))
+        return xs[i], result.q[i], pts
+
+    return [(int(i),) + choice(i) for i in order], record
+
+
+def pick_grip(choices: list[tuple], record: dict[str, Any], try_grip: Callable[[np.ndarray, np.ndarray, np.ndarray], Any],
+              max_tries: int = MAX_GRIP_TRIES, progress: bool = False) -> tuple[tuple, Any, dict[str, Any]]:
+    """The first of ``choices`` (``choose_grip``'s, best first: (index, x, q_hand, points)) for
+    which ``try_grip(x, q_hand, points)`` does not raise ``DriveDoesNotOpen``, at most
+    ``max_tries`` of them; returns (that choice, what ``try_grip`` returned, the record with
+    ``chosen`` / ``check`` of that grip and ``drive_rejected``: the candidates passed over). Why:
+    the IK's pose and the settle are chaotic in the last bits (the same x settles into another
+    grip on another CPU), and a grip whose sticks press into each other may not open at all."""
+    checks = record.pop("_checks", {})
+    rejected: list[dict[str, Any]] = []
+    for k, (i, x, q_hand, points) in enumerate(choices[:max_tries]):
+        try:
+            out = try_grip(x, q_hand, points)
+        except DriveDoesNotOpen as exc:
+            rejected.append({"candidate": i, "why": str(exc)})
+            if progress:
+                print(f"grip: candidate {i} passed over ({exc})", flush=True)
+            if k == min(len(choices), max_tries) - 1:
+                raise ConfigError(f"none of the {k + 1} best-ranked grips opens its sticks: {exc}") from None
+            continue
+        record = record | {"chosen": i, "drive_rejected": rejected}
+        if i in checks:
+            record["check"] = checks[i]
+        if progress and rejected:
+            print(f"grip: candidate {i}, x = {np.round(x, 3).tolist()} m", flush=True)
+        return (i, x, q_hand, points), out, record
+    raise ConfigError("no grip candidate to try")  # choose_grip always returns one
 
 
 SETUP = "setup.npz"
