@@ -47,7 +47,8 @@ def main() -> None:
             sa = jax.tree.map(lambda a: jnp.stack([a] * 3), ik.style_arrays(style))
             r = jax.tree.map(np.asarray, ik.solve_batch(xs, sa))
             row = {"style": text, "name": style.name, "iterations": iterations,
-                   "loss": np.round(r.loss, 4).tolist(), "residual_max_m": np.round(r.residual.max(axis=1), 6).tolist(),
+                   "loss": np.round(r.loss.astype(np.float64), 4).tolist(),
+                   "residual_max_m": np.round(r.residual.max(axis=1).astype(np.float64), 6).tolist(),
                    "joint_change_rad": round(float(np.abs(r.q[1:] - r.q[0]).max()), 4)}
             rows.append(row)
             print(f"{iterations:5d} iterations  {text}  loss {row['loss']}  joint change under ±{DELTA_M:g} m: "
