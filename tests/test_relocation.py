@@ -594,35 +594,41 @@ def test_grip_check_and_held_targets_on_the_keyframe_grip(env) -> None:
 
 def test_a_grip_whose_drive_does_not_open_is_passed_over() -> None:
     """``pick_grip`` tries the ranked grips in order: a grip whose drive does not open is passed
-    over (and recorded), the first that opens is chosen with its own check; when none of the
-    first ``max_tries`` opens, a ConfigError names the last reason."""
-    from mjx_chop.jobs.relocate import pick_grip
+    over (and recorded), the first ``wanted`` that open are returned in rank order, the record's
+    ``chosen`` / ``check`` the first of them; when none of the first ``max_tries`` opens, a
+    ConfigError names the reason. ``best_trial`` keeps the most open-loop relocations, then the
+    higher reward, then the better rank."""
+    from mjx_chop.jobs.relocate import best_trial, pick_grip
 
     choices = [(7, np.full(5, 0.1), np.zeros(30), np.zeros((5, 3))), (3, np.full(5, 0.11), np.ones(30), np.zeros((5, 3))),
-               (5, np.full(5, 0.12), np.ones(30), np.zeros((5, 3)))]
+               (5, np.full(5, 0.12), np.ones(30), np.zeros((5, 3))), (9, np.full(5, 0.13), np.ones(30), np.zeros((5, 3)))]
     record = {"chosen": 7, "check": {"tip_gap_m": 0.007}, "_checks": {7: {"tip_gap_m": 0.007}, 3: {"tip_gap_m": 0.009},
-                                                                       5: {"tip_gap_m": 0.012}}}
+                                                                       5: {"tip_gap_m": 0.012}, 9: {"tip_gap_m": 0.02}}}
     tried = []
 
     def opens_from_011(x, q_hand, points):
         tried.append(float(x[0]))
         if x[0] < 0.105:
             raise DriveDoesNotOpen("the hand's drive does not open the sticks")
-        return "drive"
+        return f"drive {x[0]:.2f}"
 
-    (i, x, q_hand, _), out, rec = pick_grip(choices, dict(record), opens_from_011)
-    assert (i, out, tried) == (3, "drive", [0.1, 0.11]) and q_hand[0] == 1.0
-    assert rec["chosen"] == 3 and rec["check"] == {"tip_gap_m": 0.009} and "_checks" not in rec
+    opened, rec = pick_grip(choices, dict(record), opens_from_011)
+    assert [(c[0], out) for c, out in opened] == [(3, "drive 0.11")] and tried == [0.1, 0.11]
+    assert opened[0][0][2][0] == 1.0 and rec["chosen"] == 3 and rec["check"] == {"tip_gap_m": 0.009}
     assert [r["candidate"] for r in rec["drive_rejected"]] == [7]
-    (i, _, _, _), _, rec = pick_grip(choices[1:], dict(record), opens_from_011)
-    assert i == 3 and rec["drive_rejected"] == []
+    tried.clear()
+    opened, rec = pick_grip(choices, dict(record), opens_from_011, wanted=2)
+    assert [c[0] for c, _ in opened] == [3, 5] and tried == [0.1, 0.11, 0.12]  # stops once it has two
+    opened, rec = pick_grip(choices[1:], dict(record), opens_from_011, wanted=5)
+    assert [c[0] for c, _ in opened] == [3, 5, 9] and rec["drive_rejected"] == []
 
     def never(x, q_hand, points):
+        tried.append(1)
         raise DriveDoesNotOpen("the hand's drive does not open the sticks")
 
     tried.clear()
     with pytest.raises(ConfigError, match="none of the 2 best-ranked grips"):
-        pick_grip(choices, dict(record), lambda *a: (tried.append(1), never(*a)), max_tries=2)
+        pick_grip(choices, dict(record), never, max_tries=2)
     assert len(tried) == 2
 
     def broken(x, q_hand, points):
@@ -630,6 +636,10 @@ def test_a_grip_whose_drive_does_not_open_is_passed_over() -> None:
 
     with pytest.raises(ValueError):  # only a drive that does not open moves on
         pick_grip(choices, dict(record), broken)
+
+    scores = [{"open_loop_success": 0.1, "reward_per_step": 0.7}, {"open_loop_success": 0.3, "reward_per_step": 0.5},
+              {"open_loop_success": 0.3, "reward_per_step": 0.6}]
+    assert best_trial(scores) == 2 and best_trial(scores[:2]) == 1 and best_trial([scores[1], scores[1]]) == 0
 
 
 def test_drive_table_and_closing_drive_in_the_tasks(env) -> None:

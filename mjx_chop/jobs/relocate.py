@@ -122,6 +122,15 @@ class RelocateRunConfig:
     # four contacts made) + the maneuvers' drive 4, 0.182; chosen + ``calibrate_drive`` 6, 0.227.
     grip_x: tuple[float, ...] | None = None
     grip_candidates: int = 32
+    # With ``calibrate_drive``: the setup (drive, planning, closing search and refinement) is made
+    # for the first ``grip_trials`` ranked grips whose drive opens their sticks, and the one whose
+    # open-loop plan relocates most of ``grip_trial_tasks`` training tasks (after the refinement's;
+    # ties: reward per step) is kept (``setup.grip_choice.trials``). Why: the static ranking does not
+    # tell a grip that relocates from one that does not, and which candidate settles well depends on
+    # the CPU (README "The same command on another CPU": on a Zen 5 VM the first grip whose drive
+    # opened relocated 0.025 of the held-out tasks).
+    grip_trials: int = 3
+    grip_trial_tasks: int = 32
     # The hand's drive measured in the simulator (``search_drive_direction``: a static opening
     # direction v; ``calibrate_drive_scale``: s(φ) along it; ``search_close_direction``: the
     # closing direction w, since pulling v back lets the upper stick go). With the chosen grip the
@@ -295,6 +304,8 @@ class RelocateRunConfig:
             raise ConfigError(f"max_joint_speed={self.max_joint_speed} must be > 0 (rad/s) or None")
         if self.grip_candidates < 0:
             raise ConfigError(f"grip_candidates={self.grip_candidates} must be ≥ 0")
+        if self.grip_trials < 1 or self.grip_trial_tasks < 1:
+            raise ConfigError(f"grip_trials={self.grip_trials} and grip_trial_tasks={self.grip_trial_tasks} must be ≥ 1")
         if self.grip_x is not None and len(self.grip_x) != 5:
             raise ConfigError(f"grip_x has {len(self.grip_x)} entries; the hand has 5 fingers (one each, m)")
         if self.open_s is not None and not self.open_s > 0:
@@ -407,13 +418,23 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
             v = search_drive_direction(env, grip.qpos, grip.ctrl, progress=progress)
             phi, scale, dq = calibrate_drive_scale(env, grip.qpos, grip.ctrl, v, planner.geom.gap0,
                                                    planner.geom.gap_per_rad)
-            return dataclasses.replace(grip, direction=v, dq_dphi=dq, drive_phi=phi, drive_scale=scale), planner, v
+            grip = dataclasses.replace(grip, direction=v, dq_dphi=dq, drive_phi=phi, drive_scale=scale)
+            opening_record = {"search": "static (search_drive_direction)", "direction_rad": v.tolist(),
+                              "drive_phi_rad": np.round(phi, 5).tolist(), "drive_scale": np.round(scale, 4).tolist()}
+            return _drive_setup(config, env, grip, planner, opening_record, progress)
 
-        (_, x, q_hand, points), (grip, planner, v), grip_record = pick_grip(choices, grip_record, with_drive,
-                                                                             progress=progress)
-        opening_record = {"search": "static (search_drive_direction)", "direction_rad": v.tolist(),
-                          "drive_phi_rad": np.round(grip.drive_phi, 5).tolist(),
-                          "drive_scale": np.round(grip.drive_scale, 4).tolist()}
+        opened, grip_record = pick_grip(choices, grip_record, with_drive, wanted=config.grip_trials, progress=progress)
+        scores = [trial_score(config, env, trial) for _, trial in opened]
+        (i, x, q_hand, points), trial = opened[best_trial(scores)]
+        checks = grip_record.pop("_checks", {})
+        grip_record = grip_record | {"chosen": i, "check": checks.get(i, grip_record.get("check")),
+                                     "trials": [{"candidate": c[0], **sc} for (c, _), sc in zip(opened, scores)]}
+        if progress and len(opened) > 1:
+            print("grip trials (open loop on training tasks): " + ", ".join(
+                f"candidate {c[0]} {sc['open_loop_success']:.2f}" for (c, _), sc in zip(opened, scores))
+                + f" → candidate {i}", flush=True)
+        grip, planner, plans, batch, opening_record, trial_times = trial
+        times |= trial_times | {"grip_trials": time.perf_counter() - t}
     else:
         _, x, q_hand, points = choices[0]
         grip_record.pop("_checks", None)
@@ -423,38 +444,11 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
         planner = grip_planner(config, env, grip)
         opening_record = {"stick_score": float(opening.stick_score[0]), "zero_stick_score": float(opening.zero_stick_score[0]),
                           "direction_rad": opening.direction[0].tolist(), "phi_scale_rad": phi_scale}
-    times["opening_and_relocation_settle"] = time.perf_counter() - t
-    t = time.perf_counter()
-    dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
-    n = config.train_tasks + config.eval_tasks
-    # 1.5 × the tasks wanted (some queries do not plan, some do not re-time), in chunks of 32
-    batch = generate(planner, int(np.ceil(1.5 * n / 32) * 32), config.seed, dist, chunk=32)
-    plans = timed(config, ok_plan_arrays(batch))
-    if len(plans["n_steps"]) < n:
-        raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned and re-timed "
-                          f"({batch['status_counts']}); ask for fewer tasks")
-    times["planning"] = time.perf_counter() - t
-    if config.calibrate_drive:
+        times["opening_and_relocation_settle"] = time.perf_counter() - t
         t = time.perf_counter()
-        carrying = np.asarray(plans["phase"]) == PHASES.index("relocate")
-        widest, grasped = float(np.max(plans["phi"])), float(np.median(np.asarray(plans["phi"])[carrying]))
-        span = widest - grasped
-        w, close_dq = search_close_direction(env, grip.qpos, grip.ctrl, grip.direction,
-                                             float(np.interp(widest, grip.drive_phi, grip.drive_scale)),
-                                             span * planner.geom.gap_per_rad, progress=progress)
-        grip = dataclasses.replace(grip, close_direction=w, close_span=span, close_dq=close_dq)
-        opening_record |= {"close_direction_rad": w.tolist(), "close_span_rad": span, "close_dq_rad": close_dq.tolist()}
-        times["closing_search"] = time.perf_counter() - t
-        if config.close_refine_tasks > 0:
-            t = time.perf_counter()
-            some = {k: v[:min(config.close_refine_tasks, config.train_tasks)] for k, v in plans.items()}  # training tasks only
-            search = OpeningSearch(iterations=config.close_refine_iterations, population=24, elite=5, init_std=0.05)
-            found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad,
-                                           horizon=config.close_refine_horizon, search=search, progress=progress)
-            grip = dataclasses.replace(grip, close_direction=found.close_direction, close_dq=found.close_dq)
-            opening_record |= {"static_close_direction_rad": w.tolist(), "close_direction_rad": found.close_direction.tolist(),
-                               "close_dq_rad": found.close_dq.tolist(), "close_refinement": found.record}
-            times["closing_refinement"] = time.perf_counter() - t
+        plans, batch = plan_tasks(config, planner)
+        times["planning"] = time.perf_counter() - t
+    n = config.train_tasks + config.eval_tasks
     t = time.perf_counter()
     throws = plan_throws(config, planner)
     times["throw_planning"] = time.perf_counter() - t
@@ -464,6 +458,72 @@ def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
             "planned_share": batch["planned_share"], "status_counts": batch["status_counts"],
             "opening": opening_record,
             "grip_choice": grip_record | {"x_m": np.asarray(x).round(5).tolist()}}
+
+
+def plan_tasks(config: RelocateRunConfig, planner: Planner) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The training and held-out plans (``train_tasks + eval_tasks`` of them, re-timed) and the
+    planner batch's record; too few planned is refused."""
+    dist = TaskDistribution(object=(config.env.object_type, tuple(config.env.object_sizes)))
+    n = config.train_tasks + config.eval_tasks
+    # 1.5 × the tasks wanted (some queries do not plan, some do not re-time), in chunks of 32
+    batch = generate(planner, int(np.ceil(1.5 * n / 32) * 32), config.seed, dist, chunk=32)
+    plans = timed(config, ok_plan_arrays(batch))
+    if len(plans["n_steps"]) < n:
+        raise ConfigError(f"only {len(plans['n_steps'])} of {n} relocation tasks planned and re-timed "
+                          f"({batch['status_counts']}); ask for fewer tasks")
+    return plans, batch
+
+
+def _drive_setup(config: RelocateRunConfig, env: RelocationEnv, grip: RelocationGrip, planner: Planner,
+                 opening_record: dict[str, Any], progress: bool) -> tuple:
+    """For a grip with its measured opening drive: the planned tasks, the closing direction
+    (static search, then refined on the first ``close_refine_tasks`` training grasps); returns
+    (grip, planner, plans, planner batch, opening record, timings)."""
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    plans, batch = plan_tasks(config, planner)
+    times["planning"] = time.perf_counter() - t
+    t = time.perf_counter()
+    carrying = np.asarray(plans["phase"]) == PHASES.index("relocate")
+    widest, grasped = float(np.max(plans["phi"])), float(np.median(np.asarray(plans["phi"])[carrying]))
+    span = widest - grasped
+    w, close_dq = search_close_direction(env, grip.qpos, grip.ctrl, grip.direction,
+                                         float(np.interp(widest, grip.drive_phi, grip.drive_scale)),
+                                         span * planner.geom.gap_per_rad, progress=progress)
+    grip = dataclasses.replace(grip, close_direction=w, close_span=span, close_dq=close_dq)
+    opening_record = opening_record | {"close_direction_rad": w.tolist(), "close_span_rad": span,
+                                       "close_dq_rad": close_dq.tolist()}
+    times["closing_search"] = time.perf_counter() - t
+    if config.close_refine_tasks > 0:
+        t = time.perf_counter()
+        some = {k: v[:min(config.close_refine_tasks, config.train_tasks)] for k, v in plans.items()}  # training tasks only
+        search = OpeningSearch(iterations=config.close_refine_iterations, population=24, elite=5, init_std=0.05)
+        found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad,
+                                       horizon=config.close_refine_horizon, search=search, progress=progress)
+        grip = dataclasses.replace(grip, close_direction=found.close_direction, close_dq=found.close_dq)
+        opening_record |= {"static_close_direction_rad": w.tolist(), "close_direction_rad": found.close_direction.tolist(),
+                           "close_dq_rad": found.close_dq.tolist(), "close_refinement": found.record}
+        times["closing_refinement"] = time.perf_counter() - t
+    return grip, planner, plans, batch, opening_record, times
+
+
+def best_trial(scores: list[dict[str, float]]) -> int:
+    """Index of the grip trial to keep: the most open-loop relocations, then the higher reward
+    per step, then the better-ranked grip (the earlier)."""
+    return max(range(len(scores)), key=lambda k: (scores[k]["open_loop_success"], scores[k]["reward_per_step"], -k))
+
+
+def trial_score(config: RelocateRunConfig, env: RelocationEnv, trial: tuple) -> dict[str, float]:
+    """A grip trial's (``_drive_setup``) open-loop play of the ``grip_trial_tasks`` training tasks
+    after the ones its closing refinement used (from t = 0, deterministic, the success rule):
+    ``open_loop_success`` (share) and ``reward_per_step``."""
+    grip, _, plans, *_ = trial
+    lo = min(config.close_refine_tasks, config.train_tasks - 1)
+    hi = min(lo + config.grip_trial_tasks, config.train_tasks)
+    tasks = make_tasks(env, grip, {k: v[lo:hi] for k, v in plans.items()}, jax.random.key(config.seed))
+    out = evaluate(env, tasks)
+    return {"open_loop_success": round(out["success_rate"], 4), "reward_per_step": round(out["mean_reward_per_step"], 4),
+            "tasks": hi - lo}
 
 
 def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style, progress: bool = False
@@ -513,32 +573,39 @@ def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style
 
 
 def pick_grip(choices: list[tuple], record: dict[str, Any], try_grip: Callable[[np.ndarray, np.ndarray, np.ndarray], Any],
-              max_tries: int = MAX_GRIP_TRIES, progress: bool = False) -> tuple[tuple, Any, dict[str, Any]]:
-    """The first of ``choices`` (``choose_grip``'s, best first: (index, x, q_hand, points)) for
-    which ``try_grip(x, q_hand, points)`` does not raise ``DriveDoesNotOpen``, at most
-    ``max_tries`` of them; returns (that choice, what ``try_grip`` returned, the record with
-    ``chosen`` / ``check`` of that grip and ``drive_rejected``: the candidates passed over). Why:
-    the IK's pose and the settle are chaotic in the last bits (the same x settles into another
-    grip on another CPU), and a grip whose sticks press into each other may not open at all."""
-    checks = record.pop("_checks", {})
+              wanted: int = 1, max_tries: int = MAX_GRIP_TRIES, progress: bool = False
+              ) -> tuple[list[tuple[tuple, Any]], dict[str, Any]]:
+    """The first ``wanted`` of ``choices`` (``choose_grip``'s, best first: (index, x, q_hand,
+    points)) for which ``try_grip(x, q_hand, points)`` does not raise ``DriveDoesNotOpen``, trying
+    at most ``max_tries``: [(choice, what ``try_grip`` returned)] in rank order, and the record with
+    ``chosen`` / ``check`` of the first of them and ``drive_rejected`` (the candidates passed over,
+    and why); its ``_checks`` (every settled candidate's check) stays for the caller. Refuses
+    (ConfigError) when none opens. Why: the IK's pose and the settle are chaotic in the last bits
+    (the same x settles into another grip on another CPU), and a grip whose sticks press into each
+    other may not open at all."""
     rejected: list[dict[str, Any]] = []
-    for k, (i, x, q_hand, points) in enumerate(choices[:max_tries]):
+    opened: list[tuple[tuple, Any]] = []
+    last = None
+    for i, x, q_hand, points in choices[:max_tries]:
+        if len(opened) == wanted:
+            break
         try:
-            out = try_grip(x, q_hand, points)
+            opened.append(((i, x, q_hand, points), try_grip(x, q_hand, points)))
         except DriveDoesNotOpen as exc:
-            rejected.append({"candidate": i, "why": str(exc)})
+            last = exc
+            rejected.append({"candidate": int(i), "why": str(exc)})
             if progress:
                 print(f"grip: candidate {i} passed over ({exc})", flush=True)
-            if k == min(len(choices), max_tries) - 1:
-                raise ConfigError(f"none of the {k + 1} best-ranked grips opens its sticks: {exc}") from None
-            continue
-        record = record | {"chosen": i, "drive_rejected": rejected}
-        if i in checks:
-            record["check"] = checks[i]
-        if progress and rejected:
-            print(f"grip: candidate {i}, x = {np.round(x, 3).tolist()} m", flush=True)
-        return (i, x, q_hand, points), out, record
-    raise ConfigError("no grip candidate to try")  # choose_grip always returns one
+    if not opened:
+        raise ConfigError(f"none of the {len(rejected)} best-ranked grips opens its sticks: {last}") from None
+    first = opened[0][0][0]
+    record = record | {"chosen": first, "drive_rejected": rejected}
+    if first in record.get("_checks", {}):
+        record["check"] = record["_checks"][first]
+    if progress:
+        print("grip: " + ", ".join(f"candidate {c[0]} (x = {np.round(c[1], 3).tolist()} m)" for c, _ in opened)
+              + " opened", flush=True)
+    return opened, record
 
 
 SETUP = "setup.npz"
