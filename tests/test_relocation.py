@@ -259,7 +259,7 @@ def test_grasp_window_replays_the_env_targets(env) -> None:
     """The closing refinement's replay (``grasp_window`` + ``window_controls``) sets what the env
     sets at zero action over each grasp, starts where the open-loop play is at the grasp's
     first step, and moves only the closing part when w changes."""
-    from mjx_chop.control.relocation import grasp_window, play_tasks, window_controls
+    from mjx_chop.control.relocation import grasp_window, play_tasks, stick_tips, window_controls
 
     rng = np.random.default_rng(1)
     w = rng.normal(0, 0.01, env.action_size)
@@ -289,8 +289,35 @@ def test_grasp_window_replays_the_env_targets(env) -> None:
     np.testing.assert_allclose(win.start_qpos, np.asarray(played["qpos"])[8], atol=1e-7)
     assert win.carry_step.tolist() == [5, 5]
     np.testing.assert_allclose(win.want_gap, 0.007 + 0.2 * 0.06)
+    # the planned tips at the window's end are the sticks' tips of the planned state there
+    end = jnp.full(2, 10 + horizon - 1)
+    planned = np.asarray(jax.vmap(env.planned_qpos, in_axes=(None, 0, 0))(bank, jnp.arange(2), end))
+    np.testing.assert_allclose(win.want_tips, stick_tips(env, planned), atol=1e-6)
     with pytest.raises(ConfigError, match="steps after its grasp"):
         grasp_window(env, grip, plans, 0.007, 0.2, 1000)
+
+
+def test_closing_score_sees_a_pair_closed_beside_the_object() -> None:
+    """``closing_score``: sticks at the plan's gap but beside the object cost their offset under
+    "tips" and nothing under "gap"; the whole grasp moved with the object costs the object's
+    error only under "tips"; a lost stick (NaN) costs the cap."""
+    from mjx_chop.control.relocation import CLOSING_ERROR_CAP, GraspWindow, closing_errors, closing_score
+
+    want_tips = np.array([[[0.30, 0.0105, 0.01], [0.30, -0.0105, 0.01]]])  # (1, 2, 3): 21 mm apart about the object
+    want_obj = np.array([[0.30, 0.0, 0.0075]])
+    win = GraspWindow(*([None] * 5), want_gap=np.array([0.021]), want_object=want_obj, carry_step=np.array([0]),
+                      want_tips=want_tips)
+    beside = want_tips + np.array([0.0, 0.015, 0.0])  # the pair 15 mm to the side, object in place
+    np.testing.assert_allclose(closing_score(closing_errors(beside, want_obj, win), "gap"), [0.0], atol=1e-12)
+    np.testing.assert_allclose(closing_score(closing_errors(beside, want_obj, win), "tips"), [0.015], atol=1e-12)
+    moved = np.array([0.004, 0.0, 0.003])  # everything 5 mm off the plan, object still held as planned
+    err = closing_errors(want_tips + moved, want_obj + moved, win)
+    np.testing.assert_allclose(err["tips_about_object"], [0.0], atol=1e-12)
+    np.testing.assert_allclose(closing_score(err, "tips"), [0.005], atol=1e-12)
+    lost = np.full_like(want_tips, np.nan)
+    assert closing_score(closing_errors(lost, want_obj, win), "tips").tolist() == [CLOSING_ERROR_CAP]
+    far = closing_errors(want_tips + 1.0, want_obj, win)
+    assert closing_score(far, "tips").tolist() == [CLOSING_ERROR_CAP]
 
 
 def test_one_compile_for_any_bank_and_curriculum(env, tasks) -> None:
@@ -329,7 +356,8 @@ def test_refusals(env) -> None:
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
-              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "select_every_calls",
+              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "close_refine_target",
+              "select_every_calls",
               "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end"):
         old.pop(k)
     for k in ("integrator", "object_armature", "arm_action_scale", "simulated_starts", "simulated_stride",
@@ -341,6 +369,7 @@ def test_refusals(env) -> None:
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
+    assert legacy.close_refine_target == "gap" and RelocateRunConfig().close_refine_target == "tips"
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
@@ -366,6 +395,8 @@ def test_refusals(env) -> None:
         RelocateRunConfig(close_refine_tasks=-1).validate()
     with pytest.raises(ConfigError, match="close_refine_horizon=0"):
         RelocateRunConfig(close_refine_horizon=0).validate()
+    with pytest.raises(ConfigError, match="close_refine_target='gaps' is not allowed; allowed: tips, gap"):
+        RelocateRunConfig(close_refine_target="gaps").validate()
     with pytest.raises(ConfigError, match="close_refine_iterations=0"):
         RelocateRunConfig(close_refine_iterations=0).validate()
     with pytest.raises(ConfigError, match="needs calibrate_drive"):

@@ -698,10 +698,22 @@ def stick_tips(env: HandTaskEnv, qpos: np.ndarray) -> np.ndarray:
     out = []
     for name in STICK_NAMES:
         a = int(env.mj_model.jnt_qposadr[env.mj_model.joint(f"{name}_free").id])
-        w, x, y, z = (qpos[..., a + 3 + i] for i in range(4))
-        axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
-        out.append(qpos[..., a:a + 3] + env.config.scene.stick_half_length * axis)
+        out.append(_tips(qpos[..., a:a + 3], qpos[..., a + 3:a + 7], env.config.scene.stick_half_length))
     return np.stack(out, axis=-2)
+
+
+def planned_tips(env: HandTaskEnv, tasks: Tasks) -> np.ndarray:
+    """(N, L, 2, 3) m: both sticks' planned tips (world) of every task's reference."""
+    return _tips(np.asarray(tasks.stick_pos, np.float64), np.asarray(tasks.stick_quat, np.float64),
+                 env.config.scene.stick_half_length)
+
+
+def _tips(pos: np.ndarray, quat: np.ndarray, half_length: float) -> np.ndarray:
+    """(..., 3) m: the tip (centre + half length along the local x axis) of sticks at centre
+    ``pos`` (..., 3) with orientation ``quat`` (..., 4) (w, x, y, z)."""
+    w, x, y, z = (quat[..., i] for i in range(4))
+    axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
+    return pos + half_length * axis
 
 
 def search_drive_direction(env: HandTaskEnv, qpos: np.ndarray, ctrl: np.ndarray, opening_m: float = 0.03,
@@ -792,8 +804,8 @@ class GraspWindow(NamedTuple):
     the grasp's first step); over the window t = g0 … g0 + H − 1: ``base`` (N, H, nu) the targets
     without the hand's drive (arm servos as planned, hand at the pressed grip), ``opening``
     (N, H, n_hand) and ``closing`` (N, H) the drive's parts (``drive_parts``); ``want_gap`` (N,) m
-    the plan's tip gap and ``want_object`` (N, 3) m its object at the window's end; ``carry_step``
-    (N,) the window's step where the carry starts."""
+    the plan's tip gap, ``want_object`` (N, 3) m its object and ``want_tips`` (N, 2, 3) m its
+    stick tips at the window's end; ``carry_step`` (N,) the window's step where the carry starts."""
 
     start_qpos: np.ndarray
     start_qvel: np.ndarray
@@ -803,6 +815,7 @@ class GraspWindow(NamedTuple):
     want_gap: np.ndarray
     want_object: np.ndarray
     carry_step: np.ndarray
+    want_tips: np.ndarray
 
 
 def grasp_window(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], gap0: float,
@@ -835,7 +848,8 @@ def grasp_window(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.n
                        opening[rows[:, None], window], closing[rows[:, None], window],
                        gap0 + gap_per_rad * phi[rows, window[:, -1]],
                        np.asarray(tasks.object_pos, np.float64)[rows, window[:, -1]],
-                       np.clip(carry_start - grasp_start, 0, horizon - 1))
+                       np.clip(carry_start - grasp_start, 0, horizon - 1),
+                       planned_tips(env, tasks)[rows, window[:, -1]])
 
 
 def window_controls(env: HandTaskEnv, win: GraspWindow, w: np.ndarray) -> np.ndarray:
@@ -848,15 +862,41 @@ def window_controls(env: HandTaskEnv, win: GraspWindow, w: np.ndarray) -> np.nda
     return np.clip(u, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
 
 
+CLOSING_TARGETS = ("tips", "gap")
+CLOSING_ERROR_CAP = 0.2  # m: a task's closing error at most (a lost stick scores it)
+
+
+def closing_errors(tips: np.ndarray, obj: np.ndarray, win: GraspWindow) -> dict[str, np.ndarray]:
+    """The parts of the closing error of sticks with tips ``tips`` (..., N, 2, 3) m and the object
+    at ``obj`` (..., N, 3) m against the plan at ``win``'s end: ``gap`` (..., N) the tip gap (m),
+    ``gap_error`` |gap − the plan's|, ``object`` ‖object − the plan's object‖ and
+    ``tips_about_object`` the mean over both sticks of ‖(tip − object) − (the plan's tip − the
+    plan's object)‖ (m)."""
+    gap = np.linalg.norm(tips[..., 0, :] - tips[..., 1, :], axis=-1)
+    rel = (tips - obj[..., None, :]) - (win.want_tips - win.want_object[:, None])
+    return {"gap": gap, "gap_error": np.abs(gap - win.want_gap), "object": np.linalg.norm(obj - win.want_object, axis=-1),
+            "tips_about_object": np.linalg.norm(rel, axis=-1).mean(-1)}
+
+
+def closing_score(errors: dict[str, np.ndarray], target: str) -> np.ndarray:
+    """Per task (m, capped at ``CLOSING_ERROR_CAP``, non-finite → the cap): the object's error plus
+    the sticks' (``target`` "tips": ``tips_about_object``; "gap": ``gap_error``)."""
+    err = errors["object"] + errors["tips_about_object" if target == "tips" else "gap_error"]
+    return np.where(np.isfinite(err), np.minimum(err, CLOSING_ERROR_CAP), CLOSING_ERROR_CAP)
+
+
 def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict[str, np.ndarray], gap0: float,
-                           gap_per_rad: float, horizon: int = 60, search=None, progress: bool = False
-                           ) -> ClosingRefinement:
+                           gap_per_rad: float, horizon: int = 60, search=None, progress: bool = False,
+                           target: str = "tips") -> ClosingRefinement:
     """The closing direction w searched where the relocation uses it: each planned task's grasp
     window (``grasp_window``: the open-loop play's state at its grasp, object between the opened
     sticks, arm at the grasp pose; then ``horizon`` control steps of the plan's own targets, the
     closing and the start of the carry) replayed with the drive's closing part along w (native
-    MuJoCo, ``mujoco.rollout``). Score per task, m (capped at 0.2; a lost stick scores the cap):
-    |tip gap − the plan's gap| + ‖object − the plan's object‖ at the window's end; the mean over
+    MuJoCo, ``mujoco.rollout``). Score per task, m (capped at 0.2; a lost stick scores the cap), at
+    the window's end: ``target`` "tips": the mean over both sticks of ‖(tip − object) − (the
+    plan's tip − the plan's object)‖ + ‖object − the plan's object‖ (the sticks where the plan
+    has them around the object); "gap": |tip gap − the plan's gap| + ‖object − the plan's
+    object‖ (blind to a pair that closes beside the object). The mean over
     the tasks is maximized by cross-entropy (``search``, an ``OpeningSearch``) from the grip's w.
     ``search_close_direction`` searches from one static grip at the planner's start pose: there
     its w closed the tips to the plan's 22 mm, in the tasks to 30–37 mm (notes of issue 12)."""
@@ -864,6 +904,8 @@ def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict
 
     from mjx_chop.control.opening import OpeningSearch, cross_entropy_maximize
 
+    if target not in CLOSING_TARGETS:
+        raise ConfigError(f"target={target!r} is not allowed; allowed: {', '.join(CLOSING_TARGETS)}")
     search = search or OpeningSearch(iterations=24, population=24, elite=5, init_std=0.05)
     win = grasp_window(env, grip, plans, gap0, gap_per_rad, horizon)
     m = env.mj_model
@@ -878,15 +920,11 @@ def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict
         st, _ = rollout.rollout(m, datas, np.tile(starts, (len(w), 1)), u)
         return st[:, nsub - 1::nsub, 1:1 + m.nq].reshape(len(w), n, horizon, m.nq)
 
-    def parts(q_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        tips = stick_tips(env, q_end)
-        gap = np.linalg.norm(tips[..., 0, :] - tips[..., 1, :], axis=-1)
-        return gap, np.linalg.norm(q_end[..., env.object_qadr:env.object_qadr + 3] - win.want_object, axis=-1)
+    def parts(q_end: np.ndarray) -> dict[str, np.ndarray]:
+        return closing_errors(stick_tips(env, q_end), q_end[..., env.object_qadr:env.object_qadr + 3], win)
 
     def task_scores(q_end: np.ndarray) -> np.ndarray:
-        gap, obj = parts(q_end)
-        err = np.abs(gap - win.want_gap) + obj
-        return np.where(np.isfinite(err), np.minimum(err, 0.2), 0.2)
+        return closing_score(parts(q_end), target)
 
     def score(w: np.ndarray) -> np.ndarray:
         return -task_scores(play(w.reshape(-1, w.shape[-1]))[:, :, -1]).mean(axis=1).reshape(w.shape[:2])
@@ -896,12 +934,15 @@ def refine_close_direction(env: RelocationEnv, grip: RelocationGrip, plans: dict
     best, _, _, _ = cross_entropy_maximize(lambda v: score(v + w0), 1, env.n_hand, 2 * bound, search,
                                            "closing in the tasks (−m)" if progress else None)
     w = best[0] + w0
-    record: dict = {"tasks": n, "horizon_steps": horizon, "plan_tip_gap_m": float(np.median(win.want_gap))}
+    record: dict = {"tasks": n, "horizon_steps": horizon, "target": target,
+                    "plan_tip_gap_m": float(np.median(win.want_gap))}
     for name, direction in (("before", w0), ("after", w)):
         q = play(direction[None])[0]
-        gap, obj = parts(q[:, -1])
+        err = parts(q[:, -1])
+        gap = err["gap"]
         record[name] = {"score_m": float(-task_scores(q[:, -1]).mean()), "median_tip_gap_m": float(np.median(gap)),
-                        "median_object_error_m": float(np.median(obj))}
+                        "median_object_error_m": float(np.median(err["object"])),
+                        "median_tips_about_object_error_m": float(np.median(err["tips_about_object"]))}
     # the hand's motion from the opened grip to where the closing drive is full (c = 1), over the
     # tasks whose tips end within 2 cm of the plan's gap
     hand_q = np.asarray(env.base.hand_qadr)

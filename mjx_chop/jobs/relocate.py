@@ -28,8 +28,8 @@ import numpy as np
 from mjx_chop.control.opening import OpeningSearch, search_opening
 from mjx_chop import distributed
 from mjx_chop.control.ppo import EARLIER_CPU_PASSES, PPOConfig, cpu_budget, data_parallel, paper_budget
-from mjx_chop.control.relocation import (DriveDoesNotOpen, RelocationConfig, RelocationEnv, RelocationGrip, Tasks,
-                                         calibrate_drive_scale,
+from mjx_chop.control.relocation import (CLOSING_TARGETS, DriveDoesNotOpen, RelocationConfig, RelocationEnv,
+                                         RelocationGrip, Tasks, calibrate_drive_scale,
                                          check_settled_grip, refine_close_direction, search_close_direction, search_drive_direction,
                                          curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len,
@@ -53,7 +53,7 @@ BUDGET_NAMES = ("cpu", "paper")
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
-                 "close_refine_horizon": 60, "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
+                 "close_refine_horizon": 60, "close_refine_target": "gap", "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
                  "task_sampling_temperature": None, "sigma_start": 0.2, "sigma_end": 0.05,
                  "selection_gains": (1.0,), "policy_mean_cost": 0.0}
 LEGACY_ENV_VALUES = {"integrator": "implicitfast", "object_armature": 0.0, "arm_action_scale": 0.0,
@@ -154,6 +154,13 @@ class RelocateRunConfig:
     # (``RelocationConfig.hand_ctrl_margin`` 0.25) 120 gives 4 relocated, 11 carried, against
     # 13 and 13 with 60: the default stays 60.
     close_refine_horizon: int = 60
+    # What the refinement's score asks of the sticks at the window's end
+    # (``refine_close_direction``'s ``target``): "tips", where the plan has them about the object,
+    # or "gap", the plan's tip gap (with the runs before this field). With "gap" the found w closed
+    # the pair to the plan's gap beside the box on a Zen 5 VM's grip (tip midpoint 15 mm from the
+    # box at the carry's start, planned 1 mm): open loop 2 of training tasks 16–47; "tips" 5 of 32
+    # (scratch, notes of issue 12; a 100-step window 6).
+    close_refine_target: str = "tips"
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
     # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
@@ -294,6 +301,9 @@ class RelocateRunConfig:
                               "at most train_tasks are used)")
         if not (isinstance(self.close_refine_horizon, int) and self.close_refine_horizon >= 1):
             raise ConfigError(f"close_refine_horizon={self.close_refine_horizon!r} must be an integer ≥ 1 (control steps)")
+        if self.close_refine_target not in CLOSING_TARGETS:
+            raise ConfigError(f"close_refine_target={self.close_refine_target!r} is not allowed; allowed: "
+                              + ", ".join(CLOSING_TARGETS))
         if not (isinstance(self.close_refine_iterations, int) and self.close_refine_iterations >= 1):
             raise ConfigError(f"close_refine_iterations={self.close_refine_iterations!r} must be an integer ≥ 1")
         if self.close_refine_tasks and not self.calibrate_drive:
@@ -499,7 +509,8 @@ def _drive_setup(config: RelocateRunConfig, env: RelocationEnv, grip: Relocation
         some = {k: v[:min(config.close_refine_tasks, config.train_tasks)] for k, v in plans.items()}  # training tasks only
         search = OpeningSearch(iterations=config.close_refine_iterations, population=24, elite=5, init_std=0.05)
         found = refine_close_direction(env, grip, some, planner.geom.gap0, planner.geom.gap_per_rad,
-                                       horizon=config.close_refine_horizon, search=search, progress=progress)
+                                       horizon=config.close_refine_horizon, search=search, progress=progress,
+                                       target=config.close_refine_target)
         grip = dataclasses.replace(grip, close_direction=found.close_direction, close_dq=found.close_dq)
         opening_record |= {"static_close_direction_rad": w.tolist(), "close_direction_rad": found.close_direction.tolist(),
                            "close_dq_rad": found.close_dq.tolist(), "close_refinement": found.record}
