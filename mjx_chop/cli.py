@@ -483,7 +483,8 @@ def cmd_relocate(args: argparse.Namespace) -> int:
 
     mjx_chop.enable_compilation_cache()
     cfg = relocate.RelocateRunConfig(style=args.style, budget=args.budget, seed=_int_seed(args.seed),
-                                     train_tasks=args.train_tasks, eval_tasks=args.eval_tasks, num_epochs=args.epochs)
+                                     train_tasks=args.train_tasks, eval_tasks=args.eval_tasks, num_epochs=args.epochs,
+                                     grip_source=args.grip_source)
     cfg.validate()
     out = args.out or os.path.join("runs", "relocate", args.style)
     results = args.results or os.path.join(RESULTS_DIR, "relocate", args.style)
@@ -496,6 +497,17 @@ def cmd_relocate(args: argparse.Namespace) -> int:
         print(f"success on {rec['tasks']} held-out tasks (mean of {rec.get('eval_replays', 1)} replays): policy "
               f"{rec['policy_success']:.2f}, open-loop plan {rec['open_loop_success']:.2f}{carried} "
               f"({rec['total_wall_s']:.0f} s; {rec['samples_per_s']:,.0f} samples/s); written {results}")
+    return 0
+
+
+def cmd_relocation_grip(args: argparse.Namespace) -> int:
+    """Ship the grip a finished relocation run chose as its hand's stored relocation grip."""
+    import mjx_chop
+    from mjx_chop.jobs import relocate
+
+    mjx_chop.enable_compilation_cache()
+    got = relocate.export_grip(args.run, args.out, command=_command())
+    print(f"grip candidate {got['candidate']} of {args.run} (x = {got['x_m']} m) written {got['path']}")
     return 0
 
 
@@ -714,7 +726,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--stop-after", type=int, default=None, help="stop after N jitted calls (resume later)")
     s.add_argument("--sequences", type=int, default=20,
                    help="consecutive-relocation sequences of 8 evaluated, replanned from the simulation (default 20; 0: none)")
+    s.add_argument("--grip-source", default="auto",
+                   help="auto (default: the hand's shipped relocation grip where it is of this style, else the IK "
+                        "search), shipped or search")
     s.set_defaults(fn=cmd_relocate)
+    s = sub.add_parser("relocation-grip", help="ship the grip a finished relocation run chose (the machine that made it)")
+    s.add_argument("run", help="run folder of `mjx-chop relocate` (e.g. runs/relocate/standard)")
+    s.add_argument("--out", default=None, help="JSON path (default the package's control/data/relocation_grip_HAND.json)")
+    s.set_defaults(fn=cmd_relocation_grip)
     s = sub.add_parser("play", help="render a relocation run's policy on one held-out task, or a grip run's best policy")
     s.add_argument("run", help="run folder of `mjx-chop relocate` (e.g. runs/relocate/standard) or of `mjx-chop grip` "
                                "(e.g. runs/grip/standard)")

@@ -5,6 +5,7 @@ it free of the planner and the grip IK."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 
 import jax
@@ -356,7 +357,7 @@ def test_refusals(env) -> None:
     # as it ran, not with today's defaults
     old = RelocateRunConfig().to_dict()
     for k in ("opening_init_std", "max_joint_speed", "carry_height", "grip_candidates", "calibrate_drive", "open_s",
-              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "close_refine_target",
+              "close_refine_tasks", "close_refine_iterations", "close_refine_horizon", "close_refine_target", "grip_source",
               "select_every_calls",
               "eval_replays", "eval_noise", "task_sampling_temperature", "sigma_start", "sigma_end"):
         old.pop(k)
@@ -370,6 +371,7 @@ def test_refusals(env) -> None:
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
     assert legacy.close_refine_target == "gap" and RelocateRunConfig().close_refine_target == "tips"
+    assert legacy.grip_source == "search" and RelocateRunConfig().grip_source == "auto"
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None
     assert (legacy.ppo().sigma_start, legacy.ppo().sigma_end) == (0.2, 0.05)
@@ -707,6 +709,86 @@ def test_drive_table_and_closing_drive_in_the_tasks(env) -> None:
     np.testing.assert_allclose(np.asarray(with_dq.q_hand_ref)[0, :L], want_ref, atol=1e-5)
     np.testing.assert_allclose(np.asarray(with_dq.q_hand_ref)[0, L - 1], q0 + 0.1 * grip.dq_dphi + 0.5 * close_dq, atol=1e-5)
     np.testing.assert_allclose(np.asarray(with_dq.drive), np.asarray(closing.drive), atol=1e-7)  # the drive is unchanged
+
+
+def test_shipped_grip_is_used_where_it_fits(env, tmp_path, monkeypatch) -> None:
+    """``grip_source``: "auto" takes the hand's stored grip where it is of the run's style (and
+    no ``grip_x`` asks the IK), "search" never, "shipped" always or refuses; ``grip_choices``
+    then offers that grip alone, settled and checked, its hand pose as stored."""
+    from mjx_chop.control.shipped_grip import ShippedGrip, save_relocation_grip
+    from mjx_chop.grip.styles import parse_style
+    from mjx_chop.jobs import relocate
+    from mjx_chop.jobs.relocate import RelocateRunConfig
+    from mjx_chop.scene.keyframe import load_grip_data
+
+    q = load_grip_data("standard")["q_rad"]  # the keyframe's IK pose as a stand-in
+    joints = env.kin.joint_names
+    stored = ShippedGrip("1,1,1,2,0", np.full(5, 0.12), np.array([q[j] for j in joints]), np.zeros((5, 3)),
+                         {"candidate": 3})
+    path = str(tmp_path / "relocation_grip_standard.json")
+    monkeypatch.setattr(relocate, "relocation_grip_path", lambda hand: path)
+    standard, claws = parse_style("standard"), parse_style("dino-claws")
+    assert relocate.shipped_grip(RelocateRunConfig(), env, standard) is None  # no file
+    with pytest.raises(ConfigError, match="does not exist; use grip_source='search'"):
+        relocate.shipped_grip(RelocateRunConfig(grip_source="shipped"), env, standard)
+    save_relocation_grip(path, stored, "standard", joints)
+    assert relocate.shipped_grip(RelocateRunConfig(), env, standard)[0] == path
+    assert relocate.shipped_grip(RelocateRunConfig(grip_source="search"), env, standard) is None
+    assert relocate.shipped_grip(RelocateRunConfig(grip_x=(0.11,) * 5), env, standard) is None
+    assert relocate.shipped_grip(RelocateRunConfig(style="dino-claws"), env, claws) is None
+    with pytest.raises(ConfigError, match="holds style 1,1,1,2,0, not dino-claws"):
+        relocate.shipped_grip(RelocateRunConfig(style="dino-claws", grip_source="shipped"), env, claws)
+    choices, rec = relocate.grip_choices(RelocateRunConfig(), env, None, standard)  # no IK needed
+    assert [c[0] for c in choices] == [relocate.SHIPPED_CANDIDATE]
+    assert np.array_equal(choices[0][2], stored.q_hand) and np.array_equal(choices[0][1], stored.x)
+    assert (rec["source"], rec["shipped"], rec["chosen"]) == ("shipped", {"candidate": 3}, relocate.SHIPPED_CANDIDATE)
+    assert rec["check"]["held"] and rec["_checks"] == {relocate.SHIPPED_CANDIDATE: rec["check"]}
+    with pytest.raises(ConfigError, match="grip_source='stored' is not allowed; allowed: auto, shipped, search"):
+        RelocateRunConfig(grip_source="stored").validate()
+    with pytest.raises(ConfigError, match="cannot go with grip_source='shipped'"):
+        RelocateRunConfig(grip_source="shipped", grip_x=(0.11,) * 5).validate()
+
+
+def test_export_grip_keeps_the_runs_grip_or_refuses(env, tmp_path) -> None:
+    """``export_grip`` re-solves a run's grip candidates and stores the chosen one only where it
+    settles to the run's grip exactly; the stored file then loads as that candidate's IK pose."""
+    from mjx_chop.control.relocation import make_relocation_grip
+    from mjx_chop.control.shipped_grip import load_relocation_grip
+    from mjx_chop.grip.styles import parse_style
+    from mjx_chop.jobs import relocate
+    from mjx_chop.jobs.relocate import RelocateRunConfig, choose_grip
+
+    config = RelocateRunConfig(grip_candidates=3, grip_source="search")
+    style = parse_style("standard")
+    _, ik = relocate.grip_tracking_and_ik(config)
+    choices, _ = choose_grip(config, env, ik, style)
+    zeros = np.zeros(env.n_hand)
+    for i, x, q, pts in choices[::-1]:  # the last-ranked that holds: the export takes the run's, whichever it is
+        try:
+            grip = make_relocation_grip(env, style, q, pts, zeros, zeros, 0.1)
+            break
+        except ConfigError:  # a candidate that drops a stick is no run's grip
+            continue
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(config.to_dict()))
+    record = {"source": "search", "chosen": i, "x_m": np.round(x, 5).tolist(), "check": {"held": True}}
+    relocate.save_setup(str(run / relocate.SETUP), {"grip": grip, "grip_choice": record})
+    out = str(tmp_path / "grip.json")
+    got = relocate.export_grip(str(run), out)
+    assert got["candidate"] == i
+    back = load_relocation_grip(out, "standard", env.kin.joint_names, 5)
+    assert np.array_equal(back.q_hand, np.asarray(q, np.float64)) and np.array_equal(back.x, np.asarray(x, np.float64))
+    assert back.style == "1,1,1,2,0" and back.record["candidate"] == i and back.record["grip_choice"]["check"] == {"held": True}
+    moved = dataclasses.replace(grip, qpos=grip.qpos + 1e-6)
+    relocate.save_setup(str(run / relocate.SETUP), {"grip": moved, "grip_choice": record})
+    with pytest.raises(ConfigError, match="away from the run's grip"):
+        relocate.export_grip(str(run), out)
+    relocate.save_setup(str(run / relocate.SETUP), {"grip": grip, "grip_choice": record | {"source": "shipped"}})
+    with pytest.raises(ConfigError, match="used the shipped grip already"):
+        relocate.export_grip(str(run), out)
+    with pytest.raises(ConfigError, match="holds no set-up relocation run"):
+        relocate.export_grip(str(tmp_path / "nothing"), out)
 
 
 def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:

@@ -34,6 +34,7 @@ from mjx_chop.control.relocation import (CLOSING_TARGETS, DriveDoesNotOpen, Relo
                                          curriculum, draw_starts,
                                          judge, make_relocation_grip, make_tasks, play_tasks, with_episode_len,
                                          with_simulated_states)
+from mjx_chop.control.shipped_grip import ShippedGrip, load_relocation_grip, relocation_grip_path, save_relocation_grip
 from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, maneuver_scene, settle_grip, stack_grips
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.ik import REACHED, GripIK
@@ -51,6 +52,7 @@ from mjx_chop.planner.tasks import (THROW_DISTRIBUTION, TaskDistribution, genera
 BUDGET_NAMES = ("cpu", "paper")
 # What runs made before these fields existed did (``RelocateRunConfig.from_dict``).
 LEGACY_VALUES = {"opening_init_std": 0.08, "max_joint_speed": None, "carry_height": 0.0, "grip_x": None,
+                 "grip_source": "search",
                  "grip_candidates": 0, "calibrate_drive": False, "open_s": None,
                  "close_refine_tasks": 0, "close_refine_iterations": 24,
                  "close_refine_horizon": 60, "close_refine_target": "gap", "select_every_calls": 0, "eval_replays": 1, "eval_noise": 0.001,
@@ -65,6 +67,8 @@ REMOVED_ENV_VALUES = {"squeeze_gain": 1.0}
 THROW_SUCCESS_DISTANCE = 0.05  # m (issue 12)
 SEQUENCE_LENGTH = 8  # relocations per consecutive sequence (paper §7: 8 objects per task)
 GRIP_X_SPREAD = 0.015  # m: the grip candidates' normal spread around the style's default x (uniform draws in the box: 0 of 31 reached)
+GRIP_SOURCES = ("auto", "shipped", "search")
+SHIPPED_CANDIDATE = -1  # the candidate index the records give the shipped grip
 MAX_GRIP_TRIES = 8  # best-ranked grip candidates tried, in order, until one's drive opens its sticks (``pick_grip``)
 CHECKPOINT = "checkpoint.npz"
 
@@ -121,6 +125,12 @@ class RelocateRunConfig:
     # ``calibrate_drive`` 4, 0.070; the chosen grip (candidate 26 of 32: tips 8 mm apart, the
     # four contacts made) + the maneuvers' drive 4, 0.182; chosen + ``calibrate_drive`` 6, 0.227.
     grip_x: tuple[float, ...] | None = None
+    # Where the grip comes from: "shipped", the hand's stored relocation grip
+    # (``control/data/relocation_grip_<hand>.json``: the IK's x, hand pose and contact points of a
+    # grip chosen once, so every CPU starts from the same numbers — the IK lands in another minimum
+    # on another CPU); "search", the IK candidates below and the grip trials; "auto", shipped where
+    # the stored grip is of this style, else search.
+    grip_source: str = "auto"
     grip_candidates: int = 32
     # With ``calibrate_drive``: the setup (drive, planning, closing search and refinement) is made
     # for the first ``grip_trials`` ranked grips whose drive opens their sticks, and the one whose
@@ -316,6 +326,10 @@ class RelocateRunConfig:
             raise ConfigError(f"grip_candidates={self.grip_candidates} must be ≥ 0")
         if self.grip_trials < 1 or self.grip_trial_tasks < 1:
             raise ConfigError(f"grip_trials={self.grip_trials} and grip_trial_tasks={self.grip_trial_tasks} must be ≥ 1")
+        if self.grip_source not in GRIP_SOURCES:
+            raise ConfigError(f"grip_source={self.grip_source!r} is not allowed; allowed: {', '.join(GRIP_SOURCES)}")
+        if self.grip_source == "shipped" and self.grip_x is not None:
+            raise ConfigError("grip_x asks the IK for a grip at that x; it cannot go with grip_source='shipped'")
         if self.grip_x is not None and len(self.grip_x) != 5:
             raise ConfigError(f"grip_x has {len(self.grip_x)} entries; the hand has 5 fingers (one each, m)")
         if self.open_s is not None and not self.open_s > 0:
@@ -402,21 +416,66 @@ def timed(config: RelocateRunConfig, plans: dict[str, np.ndarray]) -> dict[str, 
     return {k: v[fits] for k, v in out.items()}
 
 
+def grip_tracking_and_ik(config: RelocateRunConfig) -> tuple[TrackingEnv, GripIK]:
+    """The grip maneuvers' env with the relocation scene's hand (servo gains, press: the opening
+    direction searched there is the drive the relocation plays) and the grip IK on its model."""
+    tracking = TrackingEnv(TrackingConfig(scene=maneuver_scene(config.env.noslip_iterations).replace(
+        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv, integrator=config.env.integrator,
+        hand_ctrl_margin=config.env.hand_ctrl_margin), press=config.env.press,
+        impl=config.env.impl))
+    return tracking, GripIK(tracking.mj_model, tracking.info)
+
+
+def export_grip(run_dir: str, path: str | None = None, command: str = "") -> dict[str, Any]:
+    """Store the grip a finished (set up) relocation run chose as the hand's shipped relocation
+    grip (``control.shipped_grip``; ``path`` default its package file): the IK is solved again
+    for the run's candidates and the chosen one is kept only if it settles to the run's grip
+    exactly — the IK's pose differs on another CPU, so this works on the machine that made the
+    run and is refused elsewhere. Returns the written record (ConfigError: no run, a run that
+    already used the shipped grip, another machine's run)."""
+    cfg_path, setup_path = os.path.join(run_dir, "config.json"), os.path.join(run_dir, SETUP)
+    if not (os.path.exists(cfg_path) and os.path.exists(setup_path)):
+        raise ConfigError(f"{run_dir} holds no set-up relocation run (config.json and {SETUP})")
+    with open(cfg_path) as f:
+        config = RelocateRunConfig.from_dict(json.load(f))
+    s = load_setup(setup_path, config)
+    chosen = s["grip_choice"].get("chosen")
+    if s["grip_choice"].get("source") == "shipped":
+        raise ConfigError(f"{run_dir} used the shipped grip already; nothing to export")
+    style = parse_style(config.style)
+    _, ik = grip_tracking_and_ik(config)
+    env = s["env"]
+    choices, _ = choose_grip(dataclasses.replace(config, grip_source="search"), env, ik, style)
+    found = [c for c in choices if c[0] == chosen]
+    if not found:
+        raise ConfigError(f"the run's grip candidate {chosen} does not reach its contacts when solved here; "
+                          "export on the machine that made the run")
+    _, x, q_hand, points = found[0]
+    qpos, _ = settle_grip(env, style, q_hand, np.asarray(ARM_KEYFRAME), env.config.press)
+    diff = float(np.max(np.abs(qpos - np.asarray(s["grip"].qpos))))
+    if diff > 1e-9:
+        raise ConfigError(f"candidate {chosen} solved here settles {diff:.3g} (qpos units) away from the run's grip: "
+                          "the IK lands elsewhere on this CPU; export on the machine that made the run")
+    record = {"candidate": int(chosen), "run": os.path.normpath(run_dir),
+              "grip_choice": {k: v for k, v in s["grip_choice"].items() if k in ("check", "trials", "drive_rejected", "x_m")},
+              "generated_by": provenance(command, config.to_dict())}
+    record["generated_by"].pop("code_files", None)
+    grip = ShippedGrip(",".join(str(c) for c in style.contacts), np.asarray(x, np.float64), np.asarray(q_hand, np.float64),
+                       np.asarray(points, np.float64), record)
+    out = path or relocation_grip_path(env.info.hand.name)
+    save_relocation_grip(out, grip, env.info.hand.name, env.kin.joint_names)
+    return {"path": out, "candidate": int(chosen), "x_m": grip.x.round(5).tolist()}
+
+
 def setup(config: RelocateRunConfig, progress: bool = True) -> dict[str, Any]:
     """Grip, opening, settled relocation grip, planner and the planned train / held-out tasks
     (host side, numpy). ``setup["timings_s"]`` records each step's wall time."""
     times: dict[str, float] = {}
     t = time.perf_counter()
     style = parse_style(config.style)
-    # the grip maneuvers with the relocation scene's hand (servo gains, press): the opening
-    # direction searched there is the drive the relocation plays
-    tracking = TrackingEnv(TrackingConfig(scene=maneuver_scene(config.env.noslip_iterations).replace(
-        hand_kp=config.env.hand_kp, hand_kv=config.env.hand_kv, integrator=config.env.integrator,
-        hand_ctrl_margin=config.env.hand_ctrl_margin), press=config.env.press,
-        impl=config.env.impl))
-    ik = GripIK(tracking.mj_model, tracking.info)
+    tracking, ik = grip_tracking_and_ik(config)
     env = RelocationEnv(config.env)
-    choices, grip_record = choose_grip(config, env, ik, style, progress)
+    choices, grip_record = grip_choices(config, env, ik, style, progress)
     times["grip_ik_and_settle"] = time.perf_counter() - t
     t = time.perf_counter()
     phi_scale = float(np.mean([m.max_opening for m in tracking.config.maneuvers]))
@@ -535,6 +594,41 @@ def trial_score(config: RelocateRunConfig, env: RelocationEnv, trial: tuple) -> 
     out = evaluate(env, tasks)
     return {"open_loop_success": round(out["success_rate"], 4), "reward_per_step": round(out["mean_reward_per_step"], 4),
             "tasks": hi - lo}
+
+
+def shipped_grip(config: RelocateRunConfig, env: RelocationEnv, style) -> tuple[str, ShippedGrip] | None:
+    """The hand's shipped relocation grip (path, grip) where ``config.grip_source`` takes it:
+    "shipped" (refused when there is none of this style), "auto" (None when there is none of this
+    style or ``grip_x`` is set); "search": None."""
+    if config.grip_source == "search" or (config.grip_source == "auto" and config.grip_x is not None):
+        return None
+    hand = env.info.hand.name
+    path = relocation_grip_path(hand)
+    grip = load_relocation_grip(path, hand, env.kin.joint_names, env.n_fingers)
+    same = grip is not None and parse_style(grip.style, env.n_fingers).contacts == style.contacts
+    if config.grip_source == "shipped" and not same:
+        raise ConfigError(f"grip_source='shipped': {path} " + ("does not exist" if grip is None else
+                          f"holds style {grip.style}, not {config.style}") + "; use grip_source='search'")
+    return (path, grip) if same else None
+
+
+def grip_choices(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style, progress: bool = False
+                 ) -> tuple[list[tuple], dict[str, Any]]:
+    """The grips ``setup`` tries, best first, as ``choose_grip``'s: the shipped grip alone
+    (``shipped_grip``; candidate ``SHIPPED_CANDIDATE``, settled and checked here for the record),
+    or ``choose_grip``'s search. The record's ``source`` says which."""
+    found = shipped_grip(config, env, style)
+    if found is None:
+        choices, record = choose_grip(config, env, ik, style, progress)
+        return choices, {"source": "search"} | record
+    path, grip = found
+    check = check_settled_grip(env, style, *settle_grip(env, style, grip.q_hand, np.asarray(ARM_KEYFRAME),
+                                                        env.config.press))._asdict()
+    if progress:
+        print(f"grip: the shipped one ({os.path.basename(path)}), x = {np.round(grip.x, 3).tolist()} m", flush=True)
+    record = {"source": "shipped", "file": os.path.basename(path), "shipped": grip.record, "candidates": 1,
+              "chosen": SHIPPED_CANDIDATE, "check": check, "_checks": {SHIPPED_CANDIDATE: check}}
+    return [(SHIPPED_CANDIDATE, grip.x, grip.q_hand, grip.contact_points_palm)], record
 
 
 def choose_grip(config: RelocateRunConfig, env: RelocationEnv, ik: GripIK, style, progress: bool = False
