@@ -791,6 +791,27 @@ def test_export_grip_keeps_the_runs_grip_or_refuses(env, tmp_path) -> None:
         relocate.export_grip(str(tmp_path / "nothing"), out)
 
 
+def test_the_shipped_grip_settles_as_when_it_was_chosen(env) -> None:
+    """The package's relocation grip settles in the relocation scene (native MuJoCo, from the
+    stored pose: no IK) into the grip its run checked: the same contacts made, on the same
+    sticks, the tips as far apart — on whatever CPU this runs."""
+    from mjx_chop.control.relocation import check_settled_grip
+    from mjx_chop.control.shipped_grip import load_relocation_grip, relocation_grip_path
+    from mjx_chop.control.tracking import settle_grip
+    from mjx_chop.grip.styles import parse_style
+    from mjx_chop.scene.keyframe import ARM_KEYFRAME
+
+    grip = load_relocation_grip(relocation_grip_path("standard"), "standard", env.kin.joint_names, 5)
+    assert grip is not None and grip.style == "1,1,1,2,0"
+    style = parse_style(grip.style)
+    check = check_settled_grip(env, style, *settle_grip(env, style, grip.q_hand, np.asarray(ARM_KEYFRAME),
+                                                        env.config.press))._asdict()
+    recorded = grip.record["grip_choice"]["check"]
+    assert check["held"] and (check["realized"], check["wrong_stick"]) == (recorded["realized"], recorded["wrong_stick"])
+    assert check["tip_gap_m"] == pytest.approx(recorded["tip_gap_m"], abs=1e-5)
+    assert check["stick_overlap_m"] == pytest.approx(recorded["stick_overlap_m"], abs=1e-5)
+
+
 def test_choose_grip_takes_the_best_ranked_candidate(env) -> None:
     """``grip_candidates`` 0 → the style's default x; 3 → the candidates whose IK reaches every
     contact, in the order their settled grips rank, the first the record's ``chosen``; a given

@@ -426,6 +426,18 @@ def grip_tracking_and_ik(config: RelocateRunConfig) -> tuple[TrackingEnv, GripIK
     return tracking, GripIK(tracking.mj_model, tracking.info)
 
 
+def cpu_family() -> str | None:
+    """The host CPU's vendor and family as /proc/cpuinfo gives them ("AuthenticAMD family 26"),
+    None where it cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            fields = dict(line.split(":", 1) for line in f.read().split("\n\n")[0].splitlines() if ":" in line)
+    except OSError:
+        return None
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    return f"{fields.get('vendor_id', '?')} family {fields.get('cpu family', '?')}" if fields else None
+
+
 def export_grip(run_dir: str, path: str | None = None, command: str = "") -> dict[str, Any]:
     """Store the grip a finished (set up) relocation run chose as the hand's shipped relocation
     grip (``control.shipped_grip``; ``path`` default its package file): the IK is solved again
@@ -460,6 +472,7 @@ def export_grip(run_dir: str, path: str | None = None, command: str = "") -> dic
               "grip_choice": {k: v for k, v in s["grip_choice"].items() if k in ("check", "trials", "drive_rejected", "x_m")},
               "generated_by": provenance(command, config.to_dict())}
     record["generated_by"].pop("code_files", None)
+    record["generated_by"]["cpu_family"] = cpu_family()  # the IK's pose depends on it (module docstring of shipped_grip)
     grip = ShippedGrip(",".join(str(c) for c in style.contacts), np.asarray(x, np.float64), np.asarray(q_hand, np.float64),
                        np.asarray(points, np.float64), record)
     out = path or relocation_grip_path(env.info.hand.name)
