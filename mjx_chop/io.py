@@ -35,19 +35,29 @@ def write_log_table(lines: list[str], path: str, origin: dict[str, Any]) -> str:
     return atomic_write_text(path, "\n".join([*lines, footer, ""]))
 
 
+def _first_cpu_fields() -> dict[str, str]:
+    """The first processor's ``/proc/cpuinfo`` fields ({} where it cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            block = f.read().split("\n\n")[0]
+    except OSError:
+        return {}
+    return {k.strip(): v.strip() for k, v in (line.split(":", 1) for line in block.splitlines() if ":" in line)}
+
+
 def cpu_model() -> str:
     """The host CPU's model name (``/proc/cpuinfo``; else ``platform.processor()``): the 2-core VMs
     this project runs on change between sessions, and their speeds differ by up to 2×."""
     import platform
 
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return _first_cpu_fields().get("model name") or platform.processor() or platform.machine()
+
+
+def cpu_family() -> str | None:
+    """The host CPU's vendor and family as /proc/cpuinfo gives them ("AuthenticAMD family 26"),
+    None where it cannot be read: XLA's float32 rounding, and with it the grip IK's pose, follows it."""
+    fields = _first_cpu_fields()
+    return f"{fields.get('vendor_id', '?')} family {fields.get('cpu family', '?')}" if fields else None
 
 
 def _code_state() -> dict[str, Any]:

@@ -39,7 +39,7 @@ from mjx_chop.control.tracking import TrackingConfig, TrackingEnv, make_grip, ma
 from mjx_chop.errors import ConfigError, unknown
 from mjx_chop.grip.ik import REACHED, GripIK
 from mjx_chop.grip.styles import parse_style
-from mjx_chop.io import atomic_write_bytes, provenance, write_json
+from mjx_chop.io import atomic_write_bytes, cpu_family, provenance, write_json
 from mjx_chop.jobs.checkpoint import load_state, save_state
 from mjx_chop.planner.datasets import grasp_setup_from_poses
 from mjx_chop.planner.plan import PHASES, STATUS_CODE, Planner, PlannerConfig
@@ -424,18 +424,6 @@ def grip_tracking_and_ik(config: RelocateRunConfig) -> tuple[TrackingEnv, GripIK
         hand_ctrl_margin=config.env.hand_ctrl_margin), press=config.env.press,
         impl=config.env.impl))
     return tracking, GripIK(tracking.mj_model, tracking.info)
-
-
-def cpu_family() -> str | None:
-    """The host CPU's vendor and family as /proc/cpuinfo gives them ("AuthenticAMD family 26"),
-    None where it cannot be read."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            fields = dict(line.split(":", 1) for line in f.read().split("\n\n")[0].splitlines() if ":" in line)
-    except OSError:
-        return None
-    fields = {k.strip(): v.strip() for k, v in fields.items()}
-    return f"{fields.get('vendor_id', '?')} family {fields.get('cpu family', '?')}" if fields else None
 
 
 def export_grip(run_dir: str, path: str | None = None, command: str = "") -> dict[str, Any]:
