@@ -3,7 +3,8 @@
 Importing the package sets the XLA CPU flags that MJX needs on CPU (SPEC §8) unless the user
 already chose them: without ``--xla_cpu_use_fusion_emitters=false`` one jitted kinematics call
 on the hand took about a minute to compile; without
-``--xla_cpu_enable_concurrency_optimized_scheduler=false`` a vmapped ``mjx.step`` deadlocked.
+``--xla_cpu_enable_concurrency_optimized_scheduler=false`` a vmapped ``mjx.step`` deadlocked;
+``--xla_cpu_max_isa=AVX2`` makes CPU results the same on AVX2 and AVX-512 hosts.
 The flags must be in the environment before jax initialises its backend, so import
 ``mjx_chop`` before creating any jax array.
 """
@@ -14,6 +15,11 @@ import os
 _CPU_FLAGS = (
     "--xla_cpu_use_fusion_emitters=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
+    # XLA:CPU vectorizes for the host's widest vector unit, which changes the order of float
+    # reductions: with AVX-512 (AMD family 26) the grip IK settles into other local minima than
+    # with AVX2 (family 25), so every IK-derived result differed between the two. Capped at AVX2,
+    # both give the same numbers to the last digit; the trainer's speed is unchanged within noise.
+    "--xla_cpu_max_isa=AVX2",
 )
 
 
