@@ -370,7 +370,7 @@ def test_refusals(env) -> None:
     assert (legacy.grip_candidates, legacy.calibrate_drive, legacy.open_s, legacy.env.arm_action_scale) == (0, False, None, 0.0)
     assert (legacy.env.simulated_starts, legacy.env.simulated_stride, legacy.env.close_action_scale) == (0.0, 5, 0.0)
     assert (legacy.close_refine_tasks, legacy.close_refine_horizon, legacy.env.hand_ctrl_margin) == (0, 60, 0.0)
-    assert legacy.close_refine_target == "gap" and RelocateRunConfig().close_refine_target == "tips"
+    assert legacy.close_refine_target == "gap"
     assert legacy.grip_source == "search" and RelocateRunConfig().grip_source == "auto"
     assert legacy.env.object_rot_reference == "plan" and legacy.select_every_calls == 0
     assert legacy.eval_replays == 1 and legacy.task_sampling_temperature is None

@@ -166,11 +166,11 @@ class RelocateRunConfig:
     close_refine_horizon: int = 60
     # What the refinement's score asks of the sticks at the window's end
     # (``refine_close_direction``'s ``target``): "tips", where the plan has them about the object,
-    # or "gap", the plan's tip gap (with the runs before this field). With "gap" the found w closed
-    # the pair to the plan's gap beside the box on a Zen 5 VM's grip (tip midpoint 15 mm from the
-    # box at the carry's start, planned 1 mm): open loop 2 of training tasks 16–47; "tips" 5 of 32
-    # (scratch, notes of issue 12; a 100-step window 6).
-    close_refine_target: str = "tips"
+    # or "gap", the plan's tip gap (with the runs before this field). The grip trials' open loop on
+    # training tasks 16–47 (cpu budget, seed 0, the IK search's three grips, XLA capped at AVX2):
+    # "gap" 0.50 / 0.00 / 0.28, "tips" 0.16 / 0.03 / 0.28. ("tips" won, 0.12 / 0.16 / 0.00 against
+    # 0.03 / 0.06 / 0.03, only on the other grips that AVX-512 code found before the cap.)
+    close_refine_target: str = "gap"
     # s: the plans open the sticks over the approach's last open_s (done 0.4 s before it ends,
     # ``PlannerConfig.open_s``); None: over the whole approach. The closing direction is searched
     # from a grip opened in 0.6 s; opened over a 4-s approach the same targets did not close it.
